@@ -1,0 +1,209 @@
+"""Command line: ``sandbox list|fields|run|model|...``. Bad input exits 2, numerical trouble 3."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .errors import EXIT_INPUT, EXIT_NUMERICAL, InputError, NumericalError
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that reports a usage error in one line (exit 2) instead of usage + message."""
+
+    def error(self, message: str):  # noqa: D401 - argparse API
+        raise InputError(f"{self.prog}: {message} (see {self.prog} --help)")
+
+
+def _add_scene_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scene", help="a shipped scene name (see `sandbox list`) or a path to a TOML file")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a scene field, e.g. --set intruder.density_ratio=0.2 (repeatable)")
+
+
+def _add_quiet(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="sandbox", description="A shaken box of discs: does the intruder rise or sink, and how fast?")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    sub.add_parser("list", help="one line per shipped scene")
+    sub.add_parser("fields", help="every scene field with its default and what it accepts")
+
+    run = sub.add_parser("run", help="shake a scene and measure the intruder's velocity")
+    _add_scene_args(run)
+    run.add_argument("--out", type=Path, help="directory for trajectory.csv and summary.json")
+    run.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+    _add_quiet(run)
+
+    model = sub.add_parser("model", help="the paper's reverse-buoyancy model, or a fit of it to measured points")
+    model.add_argument("--gamma", type=float, default=4.7, help="Γ = Aω²/g (default 4.7)")
+    model.add_argument("--nu0", type=float, default=840.0, help="drag constant ν0 in 1/s (default 840)")
+    model.add_argument("--ratio", type=float, default=None, help="density ratio ρi/ρm")
+    model.add_argument("--frequency-hz", type=float, default=11.7, help="drive frequency (default 11.7)")
+    model.add_argument("--fit", type=Path, metavar="CSV",
+                       help="fit F and ν0 to a CSV with columns density_ratio, velocity_mm_s "
+                            "[, velocity_se_mm_s] (a sweep's results.csv works)")
+    model.add_argument("--json", action="store_true", help="print one JSON object")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        return COMMANDS[args.command](args)
+    except InputError as exc:
+        print(f"sandbox: error: {exc}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("sandbox: interrupted", file=sys.stderr)
+        return 130
+
+
+# ----------------------------------------------------------------------------- commands
+def cmd_list(args) -> int:
+    from .scene import describe_scenes
+
+    for line in describe_scenes():
+        print(line)
+    return 0
+
+
+def cmd_fields(args) -> int:
+    from .scene import field_docs
+
+    for name, default, doc in field_docs():
+        print(f"{name:<32} {default:<12} {doc}")
+    return 0
+
+
+def _load(args):
+    from .scene import load_scene, parse_overrides
+
+    return load_scene(args.scene, parse_overrides(args.overrides))
+
+
+def _check_out_dir(path: Path | None) -> None:
+    if path is not None and path.exists() and not path.is_dir():
+        raise InputError(f"--out {path}: exists and is not a directory")
+
+
+def cmd_run(args) -> int:
+    from .experiment import Experiment
+    from .outputs import clean_for_json, write_csv, write_json
+
+    scene = _load(args)
+    _check_out_dir(args.out)
+    experiment = Experiment(scene)
+    status = 0
+    try:
+        experiment.run(progress=not args.quiet)
+    except NumericalError as exc:
+        print(f"sandbox: numerical trouble in {scene.name}: {exc}", file=sys.stderr)
+        status = EXIT_NUMERICAL
+    summary = clean_for_json(experiment.summary())
+    if args.out is not None:
+        write_csv(args.out / "trajectory.csv", experiment.tracker.COLUMNS, experiment.tracker.rows())
+        write_json(args.out / "summary.json", summary)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(human_summary(summary))
+    return status
+
+
+def human_summary(s: dict) -> str:
+    verb = {"rise": "RISES", "sink": "SINKS", "still": "shows no significant motion"}[s["direction"]]
+    if s["velocity_mm_s"] is None:
+        measured = (f"{s['scene']} (seed {s['seed']}): too few samples inside the bed for a velocity "
+                    f"({s['samples_used']}; stopped: {s['stop_reason']})")
+    else:
+        measured = (f"{s['scene']} (seed {s['seed']}): the intruder {verb}: v = {s['velocity_mm_s']:+.2f} "
+                    f"± {s['velocity_ci95_mm_s']:.2f} mm/s (95 % CI, {s['samples_used']} strobe samples; "
+                    f"stopped: {s['stop_reason']})")
+    model = (f"model (ν0 = {s['model_nu0_per_s']:g} s⁻¹, Γ = {s['gamma']:.3g}, ρi/ρm = {s['density_ratio']:g}): "
+             f"{s['model_velocity_mm_s']:+.2f} mm/s closed form, {s['model_integrated_velocity_mm_s']:+.2f} mm/s "
+             f"with the transient")
+    rtf = s["realtime_factor"]
+    timing = (f"simulated {s['sim_time_s']:.2f} s in {s['wall_time_s']:.2f} s wall (settling "
+              f"{s['settle_wall_time_s']:.2f} s; shaking at {rtf:.2f}x realtime); {s['beads']} beads, "
+              f"{s['steps']} steps of {1e3 * s['dt_s']:g} ms; max overlap {s['max_overlap_ratio']:.3f} bead radii, "
+              f"{s['escaped']} escaped" if rtf else f"simulated {s['sim_time_s']:.2f} s")
+    lines = [measured, model, timing]
+    if s.get("error"):
+        lines.append(f"STOPPED BY A GUARD: {s['error']}")
+    return "\n".join(lines)
+
+
+def cmd_model(args) -> int:
+    import math
+
+    from . import model
+
+    for name in ("gamma", "nu0", "frequency_hz"):
+        value = getattr(args, name)
+        if not (math.isfinite(value) and value > 0):
+            raise InputError(f"sandbox model: --{name.replace('_', '-')} = {value!r}: allowed: a finite number > 0")
+    if args.fit is not None:
+        fit = _fit_from_csv(args.fit, args.gamma)
+        out = fit.to_dict()
+        if args.json:
+            print(json.dumps(out))
+        else:
+            print(f"{fit.points} points: v = {fit.slope_mm_s:.3g}(±{fit.slope_se_mm_s:.2g}) ρi/ρm "
+                  f"{fit.intercept_mm_s:+.3g}(±{fit.intercept_se_mm_s:.2g}) mm/s, R² = {fit.r2:.3f}\n"
+                  f"slope/(−intercept) = {fit.slope_over_minus_intercept:.3f} ± "
+                  f"{fit.slope_over_minus_intercept_se:.3f} (the model says 1)\n"
+                  f"F = {fit.F_mm_s:.3g} ± {fit.F_se_mm_s:.2g} mm/s → ν0 = {fit.nu0_per_s:.4g} ± "
+                  f"{fit.nu0_se_per_s:.2g} s⁻¹ at Γ = {args.gamma:g}")
+        return 0
+    if args.ratio is None:
+        raise InputError("sandbox model: --ratio is required (or --fit CSV)")
+    if not (math.isfinite(args.ratio) and args.ratio > 0):
+        raise InputError(f"sandbox model: --ratio = {args.ratio!r}: allowed: a finite number > 0")
+    p = model.predict(args.gamma, args.nu0, args.ratio, args.frequency_hz)
+    if args.json:
+        print(json.dumps(p.to_dict()))
+    else:
+        print(f"Γ = {p.gamma:g}, f = {p.frequency_hz:g} Hz, ν0 = {p.nu0_per_s:g} s⁻¹, ρi/ρm = {p.density_ratio:g}\n"
+              f"active phase τ = {1e3 * p.tau_s:.2f} ms per cycle (α = {p.alpha_rad:.4f} rad)\n"
+              f"F = {p.F_mm_s:.3f} mm/s; v = F(ρi/ρm − 1) = {p.velocity_mm_s:+.3f} mm/s; "
+              f"with the transient: {p.integrated_velocity_mm_s:+.3f} mm/s\n{p.note}")
+    return 0
+
+
+def _fit_from_csv(path: Path, gamma: float):
+    import csv
+
+    from .model import fit_line
+
+    try:
+        with open(path, newline="", encoding="utf-8") as handle:
+            rows = list(csv.DictReader(handle))
+    except OSError as exc:
+        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    ratios, velocities, errors = [], [], []
+    for number, row in enumerate(rows, start=2):
+        if row.get("status", "ok") not in ("ok", ""):
+            continue
+        try:
+            ratio = float(row["density_ratio"])
+            velocity = float(row["velocity_mm_s"])
+        except (KeyError, TypeError, ValueError):
+            raise InputError(f"{path}: line {number}: density_ratio and velocity_mm_s must be numbers") from None
+        ratios.append(ratio)
+        velocities.append(velocity)
+        se = row.get("velocity_se_mm_s")
+        errors.append(float(se) if se not in (None, "") else None)
+    use_errors = all(e is not None and e > 0 for e in errors)
+    try:
+        return fit_line(ratios, velocities, errors if use_errors else None, gamma=gamma)
+    except ValueError as exc:
+        raise InputError(f"{path}: {exc}") from None
+
+
+COMMANDS = {"list": cmd_list, "fields": cmd_fields, "run": cmd_run, "model": cmd_model}

@@ -1,0 +1,165 @@
+"""An experiment: a world, the tracker that measures it, the guards that watch it, the model beside it.
+
+:class:`Experiment` advances its :class:`~sandbox.world.World` and, at each strobe step (once per
+drive cycle at the tracker's phase), samples the intruder and the surface and runs the guards.
+``sandbox run`` drives it to the end with :meth:`Experiment.run`; the renderer and the viewer
+drive it frame by frame with :meth:`Experiment.advance_to`, so all of them measure the same way.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import time
+
+import numpy as np
+
+from . import __version__
+from .errors import NumericalError
+from .guards import Guards
+from .model import predict
+from .progress import Progress
+from .scene import Scene
+from .tracker import IntruderTracker, direction
+from .world import World
+
+
+class Experiment:
+    """Shakes a scene's world and measures the intruder until the answer is known."""
+
+    def __init__(self, scene: Scene, world: World | None = None):
+        self.scene = scene
+        wall_start = time.perf_counter()
+        self.world = world if world is not None else World(scene)
+        self.build_wall_time_s = time.perf_counter() - wall_start
+        self.tracker = IntruderTracker(scene.tracker, scene.intruder.radius_m)
+        self.guards = Guards(self.world)
+        self.max_steps = int(round(scene.duration_s / self.world.dt))
+        self.cycle = 0  # index of the next strobe
+        self.next_strobe_step = self._strobe_step(0)
+        self.error: NumericalError | None = None
+        self.shake_wall_time_s = 0.0
+
+    def _strobe_step(self, cycle: int) -> int:
+        phase_fraction = self.scene.tracker.strobe_phase_rad / (2 * math.pi)
+        return int(round((cycle + phase_fraction) / self.scene.shaking.frequency_hz / self.world.dt))
+
+    @property
+    def stop_reason(self) -> str | None:
+        if self.error is not None:
+            return "numerical_error"
+        if self.tracker.stop_reason is not None:
+            return self.tracker.stop_reason
+        if self.world.step_count >= self.max_steps:
+            return "duration"
+        return None
+
+    @property
+    def done(self) -> bool:
+        return self.stop_reason is not None
+
+    def advance_to(self, target_step: int) -> None:
+        """Step the world to ``target_step`` (capped at the duration), sampling at every strobe on the way.
+
+        Raises :class:`NumericalError` when a guard trips (also kept in ``self.error``).
+        """
+        target_step = min(target_step, self.max_steps)
+        world = self.world
+        while world.step_count < target_step and not self.done:
+            stop = min(target_step, self.next_strobe_step)
+            if stop > world.step_count:
+                world.step(stop - world.step_count)
+            if world.step_count == self.next_strobe_step:
+                self._strobe()
+
+    def _strobe(self) -> None:
+        world = self.world
+        positions, velocities = world.all_state()
+        try:
+            self.guards.check(positions, velocities, self.cycle)
+        except NumericalError as exc:
+            self.error = exc
+            raise
+        x, y = positions[-1]
+        beads = positions[:-1]
+        self.tracker.add(self.cycle, world.time_s, float(x), float(y), world.surface_height(beads),
+                         world.base_height(beads))
+        self.cycle += 1
+        self.next_strobe_step = self._strobe_step(self.cycle)
+
+    def run(self, progress: bool = False) -> dict:
+        """Shake until the intruder reaches surface or floor, the precision goal or the duration.
+
+        Returns :meth:`summary`. A tripped guard raises :class:`NumericalError`; :meth:`summary`
+        then still describes the run up to that point.
+        """
+        bar = Progress(self.scene.duration_s, f"run {self.scene.name}", enabled=progress)
+        start = time.perf_counter()
+        try:
+            while not self.done:
+                self.advance_to(self.next_strobe_step)
+                bar.update(self.world.time_s, f"t {self.world.time_s:6.2f}/{self.scene.duration_s:g} s")
+        finally:
+            self.shake_wall_time_s += time.perf_counter() - start
+            bar.close()
+        return self.summary()
+
+    def trajectory_sha256(self) -> str:
+        rows = np.asarray([row[1:6] for row in self.tracker.rows()], dtype=np.float64)
+        return hashlib.sha256(rows.tobytes()).hexdigest()
+
+    def summary(self) -> dict:
+        """The run's results, every velocity in mm/s (see README, "What the output means")."""
+        scene, world = self.scene, self.world
+        estimate = self.tracker.estimate()
+        prediction = predict(scene.shaking.gamma, scene.model.nu0_per_s, world.density_ratio, scene.shaking.frequency_hz)
+        wall = self.build_wall_time_s + self.shake_wall_time_s
+        sim_time = world.time_s
+
+        def mm(value):
+            return None if value is None else 1e3 * value
+
+        summary = {
+            "scene": scene.name,
+            "scene_hash": scene.content_hash,
+            "seed": scene.seed,
+            "status": "numerical_error" if self.error else "ok",
+            "stop_reason": self.stop_reason or "running",
+            "density_ratio": world.density_ratio,
+            "gamma": scene.shaking.gamma,
+            "frequency_hz": scene.shaking.frequency_hz,
+            "amplitude_m": scene.shaking.amplitude_m,
+            "waveform": scene.shaking.waveform,
+            "frame": scene.solver.frame,
+            "velocity_mm_s": mm(estimate.velocity_m_s) if estimate else None,
+            "velocity_se_mm_s": mm(estimate.se_m_s) if estimate else None,
+            "velocity_ci95_mm_s": mm(estimate.ci95_m_s) if estimate else None,
+            "direction": direction(estimate),
+            "samples_used": estimate.samples if estimate else int(sum(self.tracker.in_window)),
+            "samples": len(self.tracker.times),
+            "model_velocity_mm_s": prediction.velocity_mm_s,
+            "model_integrated_velocity_mm_s": prediction.integrated_velocity_mm_s,
+            "model_F_mm_s": prediction.F_mm_s,
+            "model_nu0_per_s": scene.model.nu0_per_s,
+            "model_note": prediction.note,
+            "sim_time_s": sim_time,
+            "wall_time_s": wall,
+            "settle_wall_time_s": self.build_wall_time_s,
+            "realtime_factor": sim_time / self.shake_wall_time_s if self.shake_wall_time_s > 0 else None,
+            "steps": world.step_count,
+            "dt_s": world.dt,
+            "beads": len(world.beads),
+            "escaped": self.guards.escaped,
+            "max_overlap_ratio": self.guards.max_overlap_ratio,
+            "bed_height_m": world.bed_height_m,
+            "packing_fraction": world.packing_fraction,
+            "bulk_density_kg_m3": world.bulk_density_kg_m3,
+            "intruder_start_height_m": self.tracker.y[0] if self.tracker.y else None,
+            "intruder_end_height_m": self.tracker.y[-1] if self.tracker.y else None,
+            "trajectory_sha256": self.trajectory_sha256(),
+            "sandbox_version": __version__,
+        }
+        if self.error is not None:
+            summary["error"] = str(self.error)
+            summary["diagnostics"] = self.error.diagnostics
+        return summary

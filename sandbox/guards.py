@@ -1,0 +1,79 @@
+"""Run-time guards: stop a run whose numbers can no longer be trusted (exit code 3).
+
+Checked at every strobe (once per drive cycle) from one batch read of the bodies and one of
+the contacts, never per body per step in Python. Each guard names what broke, when, and the
+setting to change.
+
+* non-finite state (NaN or inf in any position or velocity);
+* discs outside the box (a centre beyond a wall, the floor or the lid: tunnelling);
+* penetration deeper than ``guards.max_overlap_ratio`` bead radii;
+* speed or kinetic energy relative to the box beyond what the drive can explain: the speed
+  scale is ``max(peak box speed, √(g·H))`` with H the box height (the speed of a disc falling
+  the whole box), and a run stops when one disc exceeds ``max_speed_factor`` times it or the
+  mean specific kinetic energy exceeds ``max_energy_factor`` times half its square.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .errors import NumericalError
+from .world import World
+
+
+class Guards:
+    """Checks a :class:`World`; records the worst overlap seen and the escapes."""
+
+    def __init__(self, world: World):
+        self.world = world
+        scene = world.scene
+        self.settings = scene.guards
+        self.radius = world.mean_bead_radius
+        self.speed_scale = max(world.drive.peak_velocity(), math.sqrt(world.gravity * scene.box.height_m))
+        self.max_overlap_ratio = 0.0
+        self.escaped = 0
+        self.checks = 0
+
+    def check(self, positions: np.ndarray, velocities: np.ndarray, cycle: int) -> None:
+        """Raise :class:`NumericalError` if any guard trips. Arrays: every disc, container frame."""
+        self.checks += 1
+        world, scene, settings = self.world, self.world.scene, self.settings
+        t = world.time_s
+        when = f"t = {t:.3f} s (cycle {cycle})"
+        if not (np.isfinite(positions).all() and np.isfinite(velocities).all()):
+            bad = int((~np.isfinite(positions).all(axis=1) | ~np.isfinite(velocities).all(axis=1)).sum())
+            self._trip("non_finite", f"{bad} discs have NaN or infinite position or velocity at {when}; "
+                       f"lower solver.dt_s (now {scene.solver.dt_s:g} s)", t, cycle, discs=bad)
+        tol = settings.escape_tolerance_ratio * self.radius
+        x, y = positions[:, 0], positions[:, 1]
+        outside = (x < -tol) | (x > scene.box.width_m + tol) | (y < -tol) | (y > scene.box.height_m + tol)
+        self.escaped = int(outside.sum())
+        if self.escaped:
+            self._trip("escaped", f"{self.escaped} discs outside the box at {when} (tunnelled through a wall, "
+                       f"the floor or the lid); lower solver.dt_s (now {scene.solver.dt_s:g} s) or thicken "
+                       f"box.wall_thickness_m (now {scene.box.wall_thickness_m:g} m)", t, cycle,
+                       discs=self.escaped)
+        overlap = world.max_penetration_m() / self.radius
+        self.max_overlap_ratio = max(self.max_overlap_ratio, overlap)
+        if overlap > settings.max_overlap_ratio:
+            self._trip("overlap", f"contact penetration of {overlap:.2f} bead radii at {when} exceeds "
+                       f"guards.max_overlap_ratio = {settings.max_overlap_ratio:g}; lower solver.dt_s (now "
+                       f"{scene.solver.dt_s:g} s) or raise solver.iterations (now {scene.solver.iterations})",
+                       t, cycle, overlap_ratio=overlap)
+        speed2 = (velocities**2).sum(axis=1)
+        fastest = math.sqrt(float(speed2.max()))
+        if fastest > settings.max_speed_factor * self.speed_scale:
+            self._trip("speed", f"a disc moves at {fastest:.3g} m/s relative to the box at {when}, more than "
+                       f"{settings.max_speed_factor:g} x the drive's speed scale {self.speed_scale:.3g} m/s; "
+                       f"lower solver.dt_s (now {scene.solver.dt_s:g} s)", t, cycle, speed_m_s=fastest)
+        specific_energy = 0.5 * float(speed2.mean())
+        limit = settings.max_energy_factor * 0.5 * self.speed_scale**2
+        if specific_energy > limit:
+            self._trip("energy", f"kinetic energy ran away at {when}: {specific_energy:.3g} J/kg per disc against "
+                       f"the drive's {limit:.3g}; lower solver.dt_s (now {scene.solver.dt_s:g} s) or "
+                       f"raise solver.iterations", t, cycle, specific_energy_J_kg=specific_energy)
+
+    def _trip(self, guard: str, message: str, t: float, cycle: int, **values) -> None:
+        raise NumericalError(message, {"guard": guard, "time_s": t, "cycle": cycle, **values})

@@ -1,0 +1,571 @@
+"""Scenes as data: TOML files validated completely at load into frozen dataclasses.
+
+A scene file sets only what differs from the defaults below; every field is SI (the unit is
+in its name) or dimensionless. ``load_scene(name_or_path, overrides)`` is the only way in:
+it reads the file, applies ``--set dotted.path=value`` overrides, validates every field and
+the relations between them, and returns a :class:`Scene`. Any problem raises
+:class:`~sandbox.errors.InputError` with one line: the file, the dotted field, the value and
+what is allowed.
+
+Example scene (``scenes/smoke.toml``)::
+
+    description = "Tiny bed for tests"
+    duration_s = 3.0
+    [beads]
+    count = 120
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from . import drive as _drive
+from .errors import InputError
+
+# Densest random packing of slightly polydisperse discs; used to predict bed heights.
+RANDOM_CLOSE_PACKING_2D = 0.82
+# The bed may fill at most this fraction of the box height: it dilates and flies when shaken.
+MAX_FILL_FRACTION = 0.6
+
+
+# --------------------------------------------------------------------------- field checks
+@dataclass(frozen=True)
+class Check:
+    """What a field accepts. ``kind`` is float, int, str or bool; bounds are inclusive unless open."""
+
+    kind: str
+    gt: float | None = None
+    ge: float | None = None
+    lt: float | None = None
+    le: float | None = None
+    choices: tuple[str, ...] | None = None
+    optional: bool = False  # None (absent) allowed
+
+    def allowed(self) -> str:
+        if self.choices:
+            return "one of " + ", ".join(self.choices)
+        noun = {"float": "a finite number", "int": "an integer", "str": "a string", "bool": "true or false"}[self.kind]
+        bounds = []
+        if self.gt is not None:
+            bounds.append(f"> {self.gt:g}")
+        if self.ge is not None:
+            bounds.append(f">= {self.ge:g}")
+        if self.lt is not None:
+            bounds.append(f"< {self.lt:g}")
+        if self.le is not None:
+            bounds.append(f"<= {self.le:g}")
+        return noun + (" " + " and ".join(bounds) if bounds else "")
+
+    def coerce(self, value: Any) -> Any:
+        """Return the validated value or raise ``ValueError`` (message filled in by the caller)."""
+        if self.kind == "bool":
+            if not isinstance(value, bool):
+                raise ValueError
+            return value
+        if self.kind == "str":
+            if not isinstance(value, str) or (self.choices and value not in self.choices):
+                raise ValueError
+            return value
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError
+        if self.kind == "int":
+            if isinstance(value, float):
+                raise ValueError
+            number = int(value)
+        else:
+            number = float(value)
+            if not math.isfinite(number):
+                raise ValueError
+        if self.gt is not None and not number > self.gt:
+            raise ValueError
+        if self.ge is not None and not number >= self.ge:
+            raise ValueError
+        if self.lt is not None and not number < self.lt:
+            raise ValueError
+        if self.le is not None and not number <= self.le:
+            raise ValueError
+        return number
+
+
+def param(default, check: Check, doc: str):
+    """A scene field: its default, what it accepts and a one-line description (shown in the README)."""
+    return field(default=default, metadata={"check": check, "doc": doc})
+
+
+POSITIVE = Check("float", gt=0)
+NONNEGATIVE = Check("float", ge=0)
+FRACTION = Check("float", ge=0, le=1)
+COEFFICIENT = Check("float", ge=0, le=1)
+
+
+# --------------------------------------------------------------------------- sections
+@dataclass(frozen=True)
+class Box:
+    """The container. Its inner floor is at y = 0, its inner walls at x = 0 and x = width."""
+
+    width_m: float = param(0.15, POSITIVE, "inner width")
+    height_m: float = param(0.30, POSITIVE, "inner height (a lid closes the box)")
+    depth_m: float = param(0.005, POSITIVE, "thickness of the disc layer; turns areas into volumes and masses")
+    wall_thickness_m: float = param(0.01, POSITIVE, "wall thickness; thick walls do not let fast discs tunnel")
+    friction: float = param(0.5, NONNEGATIVE, "Coulomb friction of the walls")
+    elasticity: float = param(0.5, COEFFICIENT, "restitution of the walls")
+
+
+@dataclass(frozen=True)
+class Beads:
+    """The bed of small discs, built from the seed and settled before shaking starts."""
+
+    count: int = param(700, Check("int", ge=1), "number of discs")
+    radius_m: float = param(0.0025, POSITIVE, "mean disc radius")
+    radius_spread: float = param(0.1, Check("float", ge=0, lt=0.5),
+                                 "radii uniform in radius·(1 ± spread): polydispersity stops a 2D bed crystallising")
+    density_kg_m3: float = param(2500.0, POSITIVE, "material density of a disc (glass)")
+    friction: float = param(0.5, NONNEGATIVE, "Coulomb friction")
+    elasticity: float = param(0.5, COEFFICIENT, "restitution")
+
+
+@dataclass(frozen=True)
+class Intruder:
+    """The large disc whose rise or sink is measured."""
+
+    radius_m: float = param(0.0125, POSITIVE, "radius")
+    density_ratio: float = param(5.0, POSITIVE, "ρi/ρm: intruder density over the settled bed's bulk density")
+    start_depth: float = param(0.6, FRACTION, "depth of its centre below the surface, as a fraction of the bed height")
+    friction: float = param(0.5, NONNEGATIVE, "Coulomb friction")
+    elasticity: float = param(0.5, COEFFICIENT, "restitution")
+
+
+@dataclass(frozen=True)
+class Shaking:
+    """The vertical drive. Give ``gamma`` or ``amplitude_m``; the other follows (Γ = Aω²/g for a sine)."""
+
+    waveform: str = param("sine", Check("str", choices=_drive.WAVEFORMS), "sine, or tap (brief shocks)")
+    frequency_hz: float = param(11.7, POSITIVE, "drive frequency (taps per second for tap)")
+    gamma: float | None = param(None, Check("float", gt=0, le=100, optional=True),
+                                "peak box acceleration over g (default 4.7 when amplitude_m is not given)")
+    amplitude_m: float | None = param(None, Check("float", gt=0, optional=True), "peak box displacement")
+    tap_duration_s: float = param(0.02, POSITIVE, "duration of one tap pulse (tap only)")
+
+
+@dataclass(frozen=True)
+class Solver:
+    """Integration and contact settings. Contact lengths are scaled by the mean bead radius."""
+
+    dt_s: float = param(0.0005, POSITIVE, "time step")
+    iterations: int = param(10, Check("int", ge=1, le=1000), "contact solver iterations per step")
+    frame: str = param("container", Check("str", choices=("container", "lab")),
+                       "container: static box, apparent gravity g(Γcosωt − 1); lab: box moves, gravity −g")
+    slop_ratio: float = param(0.01, Check("float", ge=0, le=0.5),
+                              "allowed overlap before correction, over the bead radius (pymunk's 0.1 is for pixels)")
+    overlap_correction: float = param(0.2, Check("float", gt=0, le=1),
+                                      "fraction of an overlap removed per step (sets pymunk's collision_bias)")
+    collision_persistence: int = param(3, Check("int", ge=1, le=100), "steps a separated contact is remembered")
+    broadphase: str = param("auto", Check("str", choices=("auto", "hash", "tree")),
+                            "hash: pymunk's spatial hash (4-9x faster for many near-equal discs); tree: its default "
+                            "bounding-box tree; auto: hash from 64 beads up")
+    hash_cell_diameters: float = param(2.0, Check("float", gt=0, le=100), "spatial hash cell size in bead diameters")
+
+
+@dataclass(frozen=True)
+class Tracker:
+    """Stroboscopic measurement of the intruder's height and the velocity fit."""
+
+    strobe_phase_rad: float = param(math.pi, Check("float", ge=0, lt=2 * math.pi),
+                                    "drive phase of the once-per-cycle sample (π: box at its lowest, bed pressed down)")
+    reference: str = param("floor", Check("str", choices=("floor", "bed_base")),
+                           "heights for the fit: floor (container frame, as the paper) or bed_base (above the "
+                           "bed's underside: removes the bed's flights from the noise)")
+    margin_m: float = param(0.005, NONNEGATIVE,
+                            "the fit uses samples whose intruder stays this far from floor and surface")
+    exit_cycles: int = param(3, Check("int", ge=1),
+                             "stop once the intruder has been at the surface or floor for this many cycles")
+    min_samples: int = param(6, Check("int", ge=3), "fewest in-window samples for a velocity")
+    stop_rel_ci95: float = param(0.0, NONNEGATIVE,
+                                 "stop once the 95 % CI is below this fraction of |v| (0: never stop on precision)")
+
+
+@dataclass(frozen=True)
+class Guards:
+    """Run-time checks at every strobe; a tripped guard stops the run with exit code 3."""
+
+    max_overlap_ratio: float = param(0.7, Check("float", gt=0),
+                                     "deepest allowed contact penetration over the bead radius")
+    max_speed_factor: float = param(20.0, Check("float", gt=0),
+                                    "fastest allowed disc speed relative to the box, over the drive's speed scale")
+    max_energy_factor: float = param(25.0, Check("float", gt=0),
+                                     "largest allowed mean kinetic energy per unit mass relative to the box, "
+                                     "over half the squared speed scale")
+    escape_tolerance_ratio: float = param(0.5, NONNEGATIVE,
+                                          "a disc centre this many bead radii outside the box counts as escaped")
+
+
+@dataclass(frozen=True)
+class Model:
+    """The paper's reverse-buoyancy model, evaluated for the scene's drive."""
+
+    nu0_per_s: float = param(840.0, POSITIVE, "drag constant ν0 (the paper's fit: 840 s⁻¹)")
+
+
+@dataclass(frozen=True)
+class Gas:
+    """Interstitial gas (``none``: vacuum)."""
+
+    model: str = param("none", Check("str", choices=("none",)), "none (vacuum)")
+
+
+SECTIONS: dict[str, type] = {
+    "box": Box, "beads": Beads, "intruder": Intruder, "shaking": Shaking, "solver": Solver,
+    "tracker": Tracker, "guards": Guards, "model": Model, "gas": Gas,
+}
+TOP_LEVEL: dict[str, Check] = {
+    "description": Check("str"),
+    "seed": Check("int", ge=0),
+    "duration_s": POSITIVE,
+    "settle_s": NONNEGATIVE,
+}
+TOP_DEFAULTS = {"description": "", "seed": 0, "duration_s": 30.0, "settle_s": 1.0}
+TOP_DOCS = {
+    "description": "one line shown by `sandbox list`",
+    "seed": "seeds the bed's construction (radii and placement)",
+    "duration_s": "longest shaking time; the run stops earlier once the answer is known",
+    "settle_s": "settling time under plain gravity before shaking",
+}
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A complete, validated scene. Build with :func:`load_scene` or :func:`scene_from_dict`."""
+
+    name: str
+    source: str
+    description: str
+    seed: int
+    duration_s: float
+    settle_s: float
+    box: Box
+    beads: Beads
+    intruder: Intruder
+    shaking: Shaking
+    solver: Solver
+    tracker: Tracker
+    guards: Guards
+    model: Model
+    gas: Gas
+
+    def to_dict(self) -> dict:
+        """Every physical field (not name/source): what :attr:`content_hash` covers."""
+        out = {k: getattr(self, k) for k in TOP_LEVEL if k != "description"}
+        for section in SECTIONS:
+            out[section] = dataclasses.asdict(getattr(self, section))
+        return out
+
+    @property
+    def content_hash(self) -> str:
+        """SHA-256 (first 16 hex digits) of the resolved fields: equal hashes, equal physics."""
+        blob = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+    def drive(self) -> _drive.Drive:
+        s = self.shaking
+        return _drive.Drive(s.waveform, s.frequency_hz, s.amplitude_m, s.tap_duration_s)
+
+    def with_overrides(self, overrides: dict[str, Any]) -> "Scene":
+        """A new scene with dotted-path overrides applied and validated like the file."""
+        raw = self.to_dict()
+        raw["description"] = self.description
+        # Resolved gamma and amplitude are both present; keep gamma (an amplitude override drops it).
+        raw["shaking"].pop("amplitude_m")
+        return scene_from_dict(raw, source=self.source, name=self.name, overrides=overrides)
+
+
+# --------------------------------------------------------------------------- loading
+def scene_dir() -> Path:
+    """Directory of the shipped scenes (installed inside the package as sandbox/scenes)."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "scenes", here.parent / "scenes"):
+        if candidate.is_dir() and any(candidate.glob("*.toml")):
+            return candidate
+    return here.parent / "scenes"
+
+
+def shipped_scenes() -> dict[str, Path]:
+    return {p.stem: p for p in sorted(scene_dir().glob("*.toml"))}
+
+
+def describe_scenes() -> list[str]:
+    """One line per shipped scene: name and description."""
+    lines = []
+    for name, path in shipped_scenes().items():
+        try:
+            text = tomllib.loads(path.read_text()).get("description", "")
+        except (OSError, tomllib.TOMLDecodeError):
+            text = "(unreadable)"
+        lines.append(f"{name:<28} {text}")
+    return lines
+
+
+def resolve_scene_path(name_or_path: str) -> Path:
+    """A path to an existing file, or a shipped scene's name; anything else is an InputError."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists() or "/" in name_or_path:
+        if not path.is_file():
+            raise InputError(f"{name_or_path}: no such scene file")
+        return path
+    scenes = shipped_scenes()
+    if name_or_path not in scenes:
+        raise InputError(f"{name_or_path}: unknown scene; shipped scenes: {', '.join(scenes) or '(none)'}")
+    return scenes[name_or_path]
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``'beads.count=300'`` → ``('beads.count', 300)``. Values are TOML; bare words are strings."""
+    if "=" not in text:
+        raise InputError(f"--set {text}: expected dotted.path=value, e.g. --set intruder.density_ratio=0.2")
+    key, _, raw = text.partition("=")
+    key, raw = key.strip(), raw.strip()
+    if not key:
+        raise InputError(f"--set {text}: missing the dotted field before '='")
+    if raw.lower() in ("nan", "+nan", "-nan", "inf", "+inf", "-inf"):
+        return key, float(raw)
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw  # a bare word such as `tap` or `lab`
+    return key, value
+
+
+def parse_overrides(items: list[str] | None) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, value = parse_override(item)
+        out[key] = value
+    return out
+
+
+def load_scene(name_or_path: str, overrides: dict[str, Any] | None = None) -> Scene:
+    """Read, override and validate a scene given by shipped name or TOML path."""
+    path = resolve_scene_path(name_or_path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read the file ({exc.__class__.__name__}: {exc})") from None
+    try:
+        raw = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{path}: not valid TOML ({exc})") from None
+    return scene_from_dict(raw, source=str(path), name=path.stem, overrides=overrides)
+
+
+def _fail(source: str, dotted: str, value: Any, allowed: str, via_override: bool) -> InputError:
+    where = f"{source} (--set {dotted})" if via_override else source
+    shown = "(absent)" if value is _ABSENT else _show(value)
+    what = allowed if allowed.startswith("unknown field") else f"allowed: {allowed}"
+    return InputError(f"{where}: {dotted} = {shown}: {what}")
+
+
+_ABSENT = object()
+
+
+def _show(value: Any) -> str:
+    if isinstance(value, dict):
+        return "a table"
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return repr(value)
+
+
+def _apply_overrides(raw: dict, overrides: dict[str, Any], source: str) -> None:
+    for dotted, value in overrides.items():
+        parts = dotted.split(".")
+        if len(parts) == 1:
+            if parts[0] in SECTIONS:
+                raise _fail(source, dotted, value, f"a field of [{parts[0]}], e.g. {parts[0]}."
+                            f"{next(iter(_section_fields(SECTIONS[parts[0]])))}", True)
+            if parts[0] not in TOP_LEVEL:
+                raise _fail(source, dotted, value, "unknown field; known: " + _suggest(dotted), True)
+            raw[parts[0]] = value
+            continue
+        if len(parts) != 2 or parts[0] not in SECTIONS or parts[1] not in _section_fields(SECTIONS[parts[0]]):
+            raise _fail(source, dotted, value, "unknown field; known: " + _suggest(dotted), True)
+        table = raw.setdefault(parts[0], {})
+        if not isinstance(table, dict):
+            raise _fail(source, parts[0], table, "a table", False)
+        if dotted == "shaking.gamma":
+            table.pop("amplitude_m", None)
+        elif dotted == "shaking.amplitude_m":
+            table.pop("gamma", None)
+        table[parts[1]] = value
+
+
+def _section_fields(cls) -> dict[str, dataclasses.Field]:
+    return {f.name: f for f in dataclasses.fields(cls)}
+
+
+def _all_dotted() -> list[str]:
+    names = list(TOP_LEVEL)
+    for section, cls in SECTIONS.items():
+        names += [f"{section}.{n}" for n in _section_fields(cls)]
+    return names
+
+
+def _suggest(dotted: str) -> str:
+    """The fields that could have been meant, for an unknown-field message."""
+    import difflib
+
+    section = dotted.split(".")[0]
+    if section in SECTIONS:
+        known = [f"{section}.{n}" for n in _section_fields(SECTIONS[section])]
+    else:
+        known = [f"[{name}]" for name in SECTIONS] + list(TOP_LEVEL)
+    close = difflib.get_close_matches(dotted, _all_dotted(), n=1, cutoff=0.75)
+    hint = f" (perhaps {close[0]}?)" if close else ""
+    return ", ".join(known) + hint
+
+
+def scene_from_dict(raw: dict, source: str = "<scene>", name: str = "scene",
+                    overrides: dict[str, Any] | None = None) -> Scene:
+    """Validate a parsed scene table (plus overrides) into a :class:`Scene`."""
+    raw = json.loads(json.dumps(raw, default=str)) if raw else {}  # private deep copy
+    overrides = overrides or {}
+    _apply_overrides(raw, overrides, source)
+    over = set(overrides)
+
+    def check(dotted: str, value: Any, chk: Check) -> Any:
+        if value is None and chk.optional:
+            return None
+        try:
+            return chk.coerce(value)
+        except ValueError:
+            raise _fail(source, dotted, value, chk.allowed(), dotted in over) from None
+
+    values: dict[str, Any] = {}
+    for key, value in raw.items():
+        if key in SECTIONS:
+            if not isinstance(value, dict):
+                raise _fail(source, key, value, f"a table [{key}]", key in over)
+            continue
+        if key not in TOP_LEVEL:
+            raise _fail(source, key, value, "unknown field; known: " + _suggest(key), key in over)
+        values[key] = check(key, value, TOP_LEVEL[key])
+    for key, default in TOP_DEFAULTS.items():
+        values.setdefault(key, default)
+
+    sections: dict[str, Any] = {}
+    for section, cls in SECTIONS.items():
+        table = raw.get(section, {})
+        known = _section_fields(cls)
+        kwargs = {}
+        for key, value in table.items():
+            dotted = f"{section}.{key}"
+            if key not in known:
+                raise _fail(source, dotted, value, "unknown field; known: " + _suggest(dotted), dotted in over)
+            kwargs[key] = check(dotted, value, known[key].metadata["check"])
+        sections[section] = cls(**kwargs)
+
+    sections["shaking"] = _resolve_shaking(sections["shaking"], raw.get("shaking", {}), source, over)
+    scene = Scene(name=name, source=source, **values, **sections)
+    _check_relations(scene, source, over)
+    return scene
+
+
+def _resolve_shaking(shaking: Shaking, table: dict, source: str, over: set[str]) -> Shaking:
+    if shaking.gamma is not None and shaking.amplitude_m is not None:
+        raise _fail(source, "shaking.amplitude_m", shaking.amplitude_m,
+                    "set shaking.gamma or shaking.amplitude_m, not both (either one determines the other)",
+                    "shaking.amplitude_m" in over)
+    args = (shaking.waveform, shaking.frequency_hz, shaking.tap_duration_s)
+    if shaking.amplitude_m is None:
+        gamma = 4.7 if shaking.gamma is None else shaking.gamma
+        return dataclasses.replace(shaking, gamma=gamma, amplitude_m=_drive.amplitude_for_gamma(args[0], gamma, *args[1:]))
+    gamma = _drive.gamma_for_amplitude(args[0], shaking.amplitude_m, *args[1:])
+    if gamma > 100:
+        raise _fail(source, "shaking.amplitude_m", shaking.amplitude_m,
+                    f"an amplitude giving Γ <= 100 (this one gives Γ = {gamma:.3g})", "shaking.amplitude_m" in over)
+    return dataclasses.replace(shaking, gamma=gamma)
+
+
+def predicted_bed_height(scene: Scene) -> float:
+    """Settled bed height (m) at random close packing, intruder included."""
+    b = scene.beads
+    mean_area = math.pi * b.radius_m**2 * (1 + b.radius_spread**2 / 3)  # E[r²] for uniform radii
+    area = b.count * mean_area + math.pi * scene.intruder.radius_m**2
+    return area / (RANDOM_CLOSE_PACKING_2D * scene.box.width_m)
+
+
+def lattice_rows(scene: Scene) -> tuple[int, int, float]:
+    """(discs per row, rows, row spacing m) of the loose hexagonal lattice the bed is dropped from."""
+    r_max = scene.beads.radius_m * (1 + scene.beads.radius_spread)
+    pitch = 2.05 * r_max
+    per_row = max(1, int((scene.box.width_m - pitch / 2) / pitch))
+    # the intruder displaces about its area in lattice sites
+    hole = math.ceil(math.pi * (scene.intruder.radius_m + r_max) ** 2 / (pitch * pitch * math.sqrt(3) / 2))
+    rows = math.ceil((scene.beads.count + hole) / per_row)
+    return per_row, rows, pitch * math.sqrt(3) / 2
+
+
+def _check_relations(scene: Scene, source: str, over: set[str]) -> None:
+    """Checks that involve several fields: sizes that fit, steps that resolve the drive."""
+
+    def fail(dotted: str, value: Any, allowed: str) -> InputError:
+        return _fail(source, dotted, value, allowed, dotted in over)
+
+    box, beads, intr, shaking, solver = scene.box, scene.beads, scene.intruder, scene.shaking, scene.solver
+    r_max = beads.radius_m * (1 + beads.radius_spread)
+    if 2 * r_max * 4 > box.width_m:
+        raise fail("beads.radius_m", beads.radius_m, f"a radius whose discs fit 4 across the {box.width_m:g} m box "
+                   f"(at most {box.width_m / 8 / (1 + beads.radius_spread):.4g} m)")
+    if intr.radius_m < beads.radius_m:
+        raise fail("intruder.radius_m", intr.radius_m, f"at least the bead radius ({beads.radius_m:g} m)")
+    max_intruder = (box.width_m - 4 * 2 * r_max) / 2
+    if intr.radius_m > max_intruder:
+        raise fail("intruder.radius_m", intr.radius_m,
+                   f"a radius leaving two bead diameters each side in the {box.width_m:g} m box "
+                   f"(at most {max_intruder:.4g} m)")
+    bed = predicted_bed_height(scene)
+    per_row, rows, spacing = lattice_rows(scene)
+    fill_limit = MAX_FILL_FRACTION * box.height_m
+    if bed > fill_limit or (rows + 1) * spacing > box.height_m:
+        mean_area = math.pi * beads.radius_m**2 * (1 + beads.radius_spread**2 / 3)
+        most = int((fill_limit * RANDOM_CLOSE_PACKING_2D * box.width_m - math.pi * intr.radius_m**2) / mean_area)
+        most = min(most, int((box.height_m / spacing - 2) * per_row))
+        raise fail("beads.count", beads.count,
+                   f"at most {max(most, 0)} beads of radius {beads.radius_m:g} m in this box "
+                   f"(these would settle {bed:.3g} m deep; the bed may fill {MAX_FILL_FRACTION:.0%} of the "
+                   f"{box.height_m:g} m height)")
+    if 2 * intr.radius_m > bed:
+        raise fail("intruder.radius_m", intr.radius_m,
+                   f"a diameter below the settled bed height ({bed:.3g} m with {beads.count} beads)")
+    period = 1.0 / shaking.frequency_hz
+    if solver.dt_s > period / 20:
+        raise fail("solver.dt_s", solver.dt_s, f"at most 1/20 of the drive period ({period / 20:.3g} s)")
+    if shaking.waveform == "tap":
+        if shaking.tap_duration_s >= period:
+            raise fail("shaking.tap_duration_s", shaking.tap_duration_s,
+                       f"shorter than the tap period 1/frequency_hz ({period:.3g} s)")
+        if solver.dt_s > shaking.tap_duration_s / 20:
+            raise fail("solver.dt_s", solver.dt_s,
+                       f"at most 1/20 of shaking.tap_duration_s ({shaking.tap_duration_s / 20:.3g} s)")
+    if solver.dt_s > scene.duration_s:
+        raise fail("solver.dt_s", solver.dt_s, f"at most duration_s ({scene.duration_s:g} s)")
+    if 2 * scene.tracker.margin_m >= bed - 2 * intr.radius_m and scene.tracker.margin_m > 0:
+        raise fail("tracker.margin_m", scene.tracker.margin_m,
+                   f"less than half the room the intruder has in the bed ({(bed - 2 * intr.radius_m) / 2:.3g} m)")
+
+
+def field_docs() -> list[tuple[str, str, str]]:
+    """(dotted name, default, description) for every field, for the README and `sandbox fields`."""
+    rows = [(k, _show(TOP_DEFAULTS[k]), f"{TOP_DOCS[k]} ({TOP_LEVEL[k].allowed()})") for k in TOP_LEVEL]
+    for section, cls in SECTIONS.items():
+        for f in dataclasses.fields(cls):
+            default = "—" if f.default is None else _show(f.default)
+            rows.append((f"{section}.{f.name}", default, f"{f.metadata['doc']} ({f.metadata['check'].allowed()})"))
+    return rows

@@ -1,0 +1,165 @@
+"""Stroboscopic tracking of the intruder and the velocity fit.
+
+Once per drive cycle, at a fixed phase, the world reports the intruder's centre and the bed
+surface in the container frame. The velocity is the least-squares slope of height against
+time over the samples taken while the intruder is inside the bed (at least ``margin_m`` from
+floor and surface).
+
+Its uncertainty must respect what the trajectory is: a drift plus a random walk (the intruder
+is kicked every cycle) plus short-lived jitter (the bed flies and lands). Ordinary least-squares
+errors assume independent residuals and understate the error of a random walk's slope many times
+over, so :func:`fit_velocity` propagates the autocovariance of the per-cycle increments
+(Bartlett-weighted, Newey–West style, Andrews' bandwidth) through the slope's weights instead.
+The 95 % interval uses Student's t with n − 2 degrees of freedom. Measured on synthetic series
+of 60 samples (tests/test_tracker.py): coverage ≈ 0.95 for drift + random walk, ≈ 1.0 (wider
+than needed) for pure jitter, ≈ 0.8 when the increments themselves are strongly correlated
+(AR(1), ρ = 0.7). Across independent seeds the sweep's intervals need no such model.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy import stats
+
+from .scene import Tracker as TrackerSettings
+
+
+@dataclass(frozen=True)
+class VelocityEstimate:
+    """Slope of height against time (m/s) with its standard error and 95 % half-width."""
+
+    velocity_m_s: float
+    se_m_s: float
+    ci95_m_s: float
+    samples: int
+    lag: int
+    t_start_s: float
+    t_end_s: float
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def andrews_lag(increments: np.ndarray) -> int:
+    """Bartlett bandwidth from Andrews' (1991) AR(1) plug-in rule, at least 2.
+
+    Persistent increments (a convection roll carrying the intruder) get a long window; the
+    anticorrelated increments of pure jitter a short one.
+    """
+    m = increments.size
+    g0 = float(increments @ increments)
+    rho = float(increments[1:] @ increments[:-1]) / g0 if g0 > 0 else 0.0
+    rho = min(0.95, max(-0.95, rho))
+    alpha = 4 * rho**2 / ((1 - rho) ** 2 * (1 + rho) ** 2)
+    return int(max(2, min(m - 1, math.ceil(1.1447 * (alpha * (m + 1)) ** (1 / 3)))))
+
+
+def fit_velocity(t, y, lag: int | None = None) -> VelocityEstimate:
+    """Least-squares slope of y(t) with an error that holds for drift + random walk + jitter.
+
+    Var(slope) = zᵀ Σ_u z, where u are the increments y[i+1] − y[i], Σ_u their Bartlett-weighted
+    autocovariance (Toeplitz, positive semi-definite) and z[a] = Σ_{i>a} w[i] maps increments onto
+    the slope's least-squares weights w[i] = (t[i] − t̄)/Σ(t − t̄)².
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    n = t.size
+    if n < 3:
+        raise ValueError("a velocity needs at least 3 samples")
+    tc = t - t.mean()
+    sxx = float(tc @ tc)
+    w = tc / sxx
+    slope = float(w @ y)
+    u = np.diff(y)
+    u = u - u.mean()
+    m = u.size
+    lag = min(andrews_lag(u) if lag is None else lag, m - 1)
+    z = np.cumsum(w[::-1])[::-1][1:]  # z[a] = sum_{i > a} w[i], a = 0..m-1
+    var = float(z @ z) * float(u @ u) / m
+    for k in range(1, lag + 1):
+        gamma_k = float(u[k:] @ u[:-k]) / m
+        var += 2.0 * (1.0 - k / (lag + 1)) * gamma_k * float(z[k:] @ z[:-k])
+    se = math.sqrt(max(var, 0.0))
+    ci = float(stats.t.ppf(0.975, n - 2)) * se
+    return VelocityEstimate(slope, se, ci, n, lag, float(t[0]), float(t[-1]))
+
+
+class IntruderTracker:
+    """Collects strobe samples, decides when the answer is known, and fits the velocity."""
+
+    def __init__(self, settings: TrackerSettings, intruder_radius_m: float):
+        self.settings = settings
+        self.radius = intruder_radius_m
+        self.cycles: list[int] = []
+        self.times: list[float] = []
+        self.x: list[float] = []
+        self.y: list[float] = []
+        self.surface: list[float] = []
+        self.base: list[float] = []
+        self.in_window: list[bool] = []
+        self._at_surface = 0
+        self._at_floor = 0
+        self.stop_reason: str | None = None
+
+    def add(self, cycle: int, time_s: float, x_m: float, y_m: float, surface_m: float, base_m: float) -> None:
+        """One strobe sample: intruder centre, bed surface and bed underside, container frame (m)."""
+        margin = self.settings.margin_m
+        top_gap = surface_m - margin - (y_m + self.radius)
+        bottom_gap = y_m - self.radius - margin
+        inside = top_gap >= 0 and bottom_gap >= 0
+        self.cycles.append(cycle)
+        self.times.append(time_s)
+        self.x.append(x_m)
+        self.y.append(y_m)
+        self.surface.append(surface_m)
+        self.base.append(base_m)
+        self.in_window.append(inside)
+        self._at_surface = self._at_surface + 1 if top_gap < 0 else 0
+        self._at_floor = self._at_floor + 1 if bottom_gap < 0 else 0
+        if self._at_surface >= self.settings.exit_cycles:
+            self.stop_reason = "reached_surface"
+        elif self._at_floor >= self.settings.exit_cycles:
+            self.stop_reason = "reached_floor"
+        elif self.settings.stop_rel_ci95 > 0:
+            est = self.estimate()
+            if est is not None and est.ci95_m_s < self.settings.stop_rel_ci95 * abs(est.velocity_m_s):
+                self.stop_reason = "precision"
+
+    @property
+    def done(self) -> bool:
+        return self.stop_reason is not None
+
+    def window_samples(self) -> tuple[np.ndarray, np.ndarray]:
+        """(times, heights) of the in-bed samples; heights above the floor or the bed's underside."""
+        mask = np.asarray(self.in_window, dtype=bool)
+        height = np.asarray(self.y)
+        if self.settings.reference == "bed_base":
+            height = height - np.asarray(self.base)
+        return np.asarray(self.times)[mask], height[mask]
+
+    def estimate(self) -> VelocityEstimate | None:
+        """The velocity from in-bed samples, or None with fewer than ``min_samples`` of them."""
+        t, y = self.window_samples()
+        if t.size < self.settings.min_samples:
+            return None
+        return fit_velocity(t, y)
+
+    COLUMNS = ["cycle", "time_s", "intruder_x_m", "intruder_y_m", "surface_y_m", "base_y_m", "in_window"]
+
+    def rows(self) -> list[tuple]:
+        """One tuple per sample in :attr:`COLUMNS` order, for the trajectory CSV."""
+        return list(zip(self.cycles, self.times, self.x, self.y, self.surface, self.base, map(int, self.in_window)))
+
+
+def direction(estimate: VelocityEstimate | None) -> str:
+    """rise or sink when the 95 % interval excludes zero, else still."""
+    if estimate is None:
+        return "still"
+    if estimate.velocity_m_s - estimate.ci95_m_s > 0:
+        return "rise"
+    if estimate.velocity_m_s + estimate.ci95_m_s < 0:
+        return "sink"
+    return "still"

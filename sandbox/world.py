@@ -1,0 +1,331 @@
+"""The world: one object that owns the pymunk Space, the box, the beads and the intruder.
+
+Nothing else steps the Space. Everything else (tracker, guards, renderer, video, viewer,
+benchmarks) reads from a :class:`World` through its observation methods.
+
+Frames
+------
+``container``
+    The box is static with its inner floor at y = 0 and the drive enters as the apparent
+    gravity ``−g − a_box(t)`` (``g(Γ cos ωt − 1)`` for a sine), set once per step.
+``lab``
+    The box is a kinematic body that follows ``y_box(t)`` exactly (position reset from the step
+    count every step, velocity the secant to the next step) under plain gravity ``−g``.
+
+Observations are always in the container frame (heights above the inner floor), so the two
+frames can be compared directly.
+
+Units are SI throughout. The contact settings that pymunk expresses in its own length unit
+(``collision_slop``, the spatial hash cell) are scaled with the bead radius: pymunk's defaults are
+for pixels, and a 0.1 m slop would let millimetre discs sink into each other freely.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk
+import pymunk.batch
+
+from .drive import STANDARD_GRAVITY
+from .scene import Scene, lattice_rows
+
+_BODY_FIELDS = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
+_CONTACT_FIELDS = pymunk.batch.ArbiterFields.DISTANCE_1 | pymunk.batch.ArbiterFields.DISTANCE_2
+
+
+class World:
+    """A shaken box of discs with one intruder, built from a scene and settled.
+
+    ``World(scene)`` builds the bed reproducibly from ``scene.seed`` (radii and jittered lattice
+    placement), drops it under plain gravity for ``scene.settle_s``, measures the settled bed
+    (height, packing fraction, bulk density ρm) and gives the intruder its mass from
+    ``intruder.density_ratio · ρm``. Shaking time then starts at t = 0, step 0.
+    """
+
+    def __init__(self, scene: Scene, settle: bool = True):
+        self.scene = scene
+        self.drive = scene.drive()
+        self.dt = scene.solver.dt_s
+        self.step_count = 0  # shaking steps taken; t = step_count * dt
+        self.gravity = STANDARD_GRAVITY
+        self.frame = scene.solver.frame
+        self.rng = np.random.default_rng(scene.seed)
+        self.space = self._make_space()
+        self._box_body = self._make_box()
+        self.bead_radii, self.beads = self._make_beads()
+        self.intruder = self._make_intruder()
+        self._body_buffer = pymunk.batch.Buffer()
+        self._contact_buffer = pymunk.batch.Buffer()
+        self._bead_rows, self._intruder_row = self._batch_layout()
+        self.mean_bead_radius = float(self.bead_radii.mean())
+        self.bed_height_m = float("nan")
+        self.packing_fraction = float("nan")
+        self.bulk_density_kg_m3 = float("nan")
+        self.settle_max_speed_m_s = float("nan")
+        if settle:
+            self.settle()
+
+    # ------------------------------------------------------------------ construction
+    def _make_space(self) -> pymunk.Space:
+        solver = self.scene.solver
+        space = pymunk.Space()
+        space.iterations = solver.iterations
+        space.collision_slop = solver.slop_ratio * self.scene.beads.radius_m
+        # collision_bias is "fraction of overlap left after one second": remove the asked
+        # fraction per step, whatever the step.
+        space.collision_bias = (1.0 - solver.overlap_correction) ** (1.0 / self.dt) if solver.overlap_correction < 1 else 0.0
+        space.collision_persistence = solver.collision_persistence
+        space.gravity = (0.0, -self.gravity)
+        broadphase = solver.broadphase
+        if broadphase == "auto":
+            broadphase = "hash" if self.scene.beads.count >= 64 else "tree"
+        if broadphase == "hash":
+            cell = solver.hash_cell_diameters * 2 * self.scene.beads.radius_m
+            space.use_spatial_hash(cell, max(1000, 6 * (self.scene.beads.count + 1)))
+        self.broadphase = broadphase
+        return space
+
+    def _make_box(self) -> pymunk.Body | None:
+        box = self.scene.box
+        w, h, t = box.width_m, box.height_m, box.wall_thickness_m
+        if self.frame == "lab":
+            body = pymunk.Body(body_type=pymunk.Body.KINEMATIC)
+            body.position = (0.0, self.drive.displacement_at(0.0))
+            self.space.add(body)
+        else:
+            body = self.space.static_body
+        half = t / 2
+        # Thick segments whose inner faces are the box's inner faces.
+        walls = [
+            pymunk.Segment(body, (-t, -half), (w + t, -half), half),  # floor
+            pymunk.Segment(body, (-half, -t), (-half, h + t), half),  # left
+            pymunk.Segment(body, (w + half, -t), (w + half, h + t), half),  # right
+            pymunk.Segment(body, (-t, h + half), (w + t, h + half), half),  # lid
+        ]
+        for wall in walls:
+            wall.friction = box.friction
+            wall.elasticity = box.elasticity
+        self.space.add(*walls)
+        self.walls = walls
+        return body if self.frame == "lab" else None
+
+    def _intruder_start(self) -> tuple[float, float]:
+        """Intruder centre in lattice coordinates: start_depth of the way down the loose bed."""
+        per_row, rows, spacing = lattice_rows(self.scene)
+        r_max = self.scene.beads.radius_m * (1 + self.scene.beads.radius_spread)
+        top = r_max + (rows - 1) * spacing + r_max
+        radius = self.scene.intruder.radius_m
+        y = top - self.scene.intruder.start_depth * top
+        y = min(max(y, radius + r_max), max(top - radius, radius + r_max))
+        return self.scene.box.width_m / 2, y
+
+    def _make_beads(self) -> tuple[np.ndarray, list[pymunk.Body]]:
+        beads = self.scene.beads
+        r_max = beads.radius_m * (1 + beads.radius_spread)
+        per_row, rows, spacing = lattice_rows(self.scene)
+        pitch = 2.05 * r_max
+        ix, iy = self._intruder_start()
+        keep_out = self.scene.intruder.radius_m + 1.05 * r_max
+        sites = []
+        for row in range(rows + 2):
+            shift = pitch / 2 if row % 2 else 0.0
+            y = r_max + row * spacing
+            for col in range(per_row):
+                x = r_max + shift + col * pitch
+                if x > self.scene.box.width_m - r_max:
+                    continue
+                if math.hypot(x - ix, y - iy) < keep_out:
+                    continue
+                sites.append((x, y))
+                if len(sites) == beads.count:
+                    break
+            if len(sites) == beads.count:
+                break
+        if len(sites) < beads.count:  # the scene checks make this unreachable; keep it loud
+            raise RuntimeError(f"lattice holds {len(sites)} of {beads.count} beads")
+        radii = beads.radius_m * (1 + beads.radius_spread * self.rng.uniform(-1.0, 1.0, beads.count))
+        slack = (pitch - 2 * radii) / 2
+        jitter = self.rng.uniform(-1.0, 1.0, beads.count) * slack
+        offset = self.box_offset_m()
+        depth = self.scene.box.depth_m
+        bodies = []
+        shapes = []
+        for (x, y), r, dx in zip(sites, radii, jitter):
+            mass = beads.density_kg_m3 * math.pi * r * r * depth
+            body = pymunk.Body(mass, pymunk.moment_for_circle(mass, 0, r))
+            body.position = (x + dx, y + offset)
+            shape = pymunk.Circle(body, r)
+            shape.friction = beads.friction
+            shape.elasticity = beads.elasticity
+            bodies.append(body)
+            shapes.append(shape)
+        for body, shape in zip(bodies, shapes):
+            self.space.add(body, shape)
+        return radii, bodies
+
+    def _make_intruder(self) -> pymunk.Body:
+        spec = self.scene.intruder
+        # Provisional mass (bead density) for settling; the real one needs the settled bed's ρm.
+        mass = self.scene.beads.density_kg_m3 * math.pi * spec.radius_m**2 * self.scene.box.depth_m
+        body = pymunk.Body(mass, pymunk.moment_for_circle(mass, 0, spec.radius_m))
+        x, y = self._intruder_start()
+        body.position = (x, y + self.box_offset_m())
+        shape = pymunk.Circle(body, spec.radius_m)
+        shape.friction = spec.friction
+        shape.elasticity = spec.elasticity
+        self.space.add(body, shape)
+        self.intruder_shape = shape
+        return body
+
+    def _batch_layout(self) -> tuple[np.ndarray, int]:
+        """Rows of beads and intruder in pymunk.batch's body order (it lists every non-static body)."""
+        buf = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(self.space, pymunk.batch.BodyFields.BODY_ID, buf)
+        ids = np.frombuffer(buf.int_buf(), dtype=np.uintp)
+        row_of = {int(body_id): row for row, body_id in enumerate(ids)}
+        self._batch_rows = len(ids)
+        beads = np.array([row_of[b.id] for b in self.beads], dtype=np.intp)
+        return beads, row_of[self.intruder.id]
+
+    # ------------------------------------------------------------------ settling
+    def settle(self) -> None:
+        """Drop the bed under plain gravity for settle_s, then measure it and weigh the intruder."""
+        steps = int(round(self.scene.settle_s / self.dt))
+        self.space.gravity = (0.0, -self.gravity)
+        for _ in range(steps):
+            self.space.step(self.dt)
+        positions, velocities = self.bead_state()
+        self.settle_max_speed_m_s = float(np.sqrt((velocities**2).sum(axis=1)).max()) if len(velocities) else 0.0
+        self.bed_height_m = self.surface_height(positions)
+        bead_area = float(np.sum(math.pi * self.bead_radii**2))
+        intruder_area = math.pi * self.scene.intruder.radius_m**2
+        bed_area = self.scene.box.width_m * self.bed_height_m - intruder_area
+        self.packing_fraction = bead_area / bed_area
+        self.bulk_density_kg_m3 = self.scene.beads.density_kg_m3 * self.packing_fraction
+        self.set_density_ratio(self.scene.intruder.density_ratio)
+        self.step_count = 0
+
+    def set_density_ratio(self, density_ratio: float) -> None:
+        """Give the intruder density ``density_ratio · ρm`` (allowed at any time, e.g. live in the viewer)."""
+        if not (density_ratio > 0 and math.isfinite(density_ratio)):
+            raise ValueError(f"density ratio must be a finite number > 0, got {density_ratio!r}")
+        radius = self.scene.intruder.radius_m
+        mass = density_ratio * self.bulk_density_kg_m3 * math.pi * radius**2 * self.scene.box.depth_m
+        self.intruder.mass = mass
+        self.intruder.moment = pymunk.moment_for_circle(mass, 0, radius)
+        self.density_ratio = density_ratio
+
+    def set_gamma(self, gamma: float) -> None:
+        """Change the drive's Γ (same waveform and frequency); the phase carries on from the step count."""
+        from .drive import Drive, amplitude_for_gamma
+
+        s = self.scene.shaking
+        amplitude = amplitude_for_gamma(s.waveform, gamma, s.frequency_hz, s.tap_duration_s)
+        self.drive = Drive(s.waveform, s.frequency_hz, amplitude, s.tap_duration_s)
+
+    # ------------------------------------------------------------------ stepping
+    @property
+    def time_s(self) -> float:
+        return self.step_count * self.dt
+
+    def step(self, steps: int = 1) -> None:
+        """Advance ``steps`` fixed steps. The drive is evaluated from the integer step count."""
+        space_step = self.space.step
+        dt = self.dt
+        n = self.step_count
+        if self.frame == "container":
+            apparent_gravity = self.drive.apparent_gravity_at
+            space = self.space
+            for n in range(n, n + steps):
+                # midpoint of the step: second-order accurate velocity for a time-varying g
+                space.gravity = (0.0, apparent_gravity((n + 0.5) * dt))
+                space_step(dt)
+        else:
+            box = self._box_body
+            displacement = self.drive.displacement_at
+            y_next = displacement(n * dt)
+            for n in range(n, n + steps):
+                y_now, y_next = y_next, displacement((n + 1) * dt)
+                box.position = (0.0, y_now)
+                box.velocity = (0.0, (y_next - y_now) / dt)
+                space_step(dt)
+        self.step_count += steps
+
+    # ------------------------------------------------------------------ observation
+    def box_offset_m(self, t: float | None = None) -> float:
+        """Box displacement at t (now by default): the lab frame's floor height; 0 in the container frame."""
+        if self.frame == "container":
+            return 0.0
+        return self.drive.displacement_at(self.time_s if t is None else t)
+
+    def box_velocity_m_s(self) -> float:
+        if self.frame == "container":
+            return 0.0
+        return float(self.drive.velocity(self.time_s))
+
+    def bead_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bead positions and velocities, each (N, 2), in the container frame (one batch read)."""
+        state = self._read_bodies()
+        pos = state[self._bead_rows, 0:2].copy()
+        vel = state[self._bead_rows, 2:4].copy()
+        if self.frame == "lab":
+            pos[:, 1] -= self.box_offset_m()
+            vel[:, 1] -= self.box_velocity_m_s()
+        return pos, vel
+
+    def all_state(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positions and velocities of every disc, beads then intruder last, container frame."""
+        state = self._read_bodies()
+        rows = np.append(self._bead_rows, self._intruder_row)
+        pos = state[rows, 0:2].copy()
+        vel = state[rows, 2:4].copy()
+        if self.frame == "lab":
+            pos[:, 1] -= self.box_offset_m()
+            vel[:, 1] -= self.box_velocity_m_s()
+        return pos, vel
+
+    def _read_bodies(self) -> np.ndarray:
+        buf = self._body_buffer
+        buf.clear()
+        pymunk.batch.get_space_bodies(self.space, _BODY_FIELDS, buf)
+        return np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(self._batch_rows, 4)
+
+    def intruder_position(self) -> tuple[float, float]:
+        """Intruder centre (m) in the container frame."""
+        p = self.intruder.position
+        return p.x, p.y - self.box_offset_m()
+
+    def _column_median(self, positions: np.ndarray, values: np.ndarray, lowest: bool) -> float:
+        """Median over columns two bead diameters wide of each column's highest (or lowest) value."""
+        width = self.scene.box.width_m
+        columns = max(1, int(width / (4 * self.scene.beads.radius_m)))
+        col = np.clip((positions[:, 0] / width * columns).astype(np.intp), 0, columns - 1)
+        extreme = np.full(columns, np.inf if lowest else -np.inf)
+        (np.minimum if lowest else np.maximum).at(extreme, col, values)
+        extreme = extreme[np.isfinite(extreme)]
+        return float(np.median(extreme)) if extreme.size else 0.0
+
+    def surface_height(self, positions: np.ndarray | None = None) -> float:
+        """Bed surface height (m): median over columns two bead diameters wide of the highest bead top."""
+        if positions is None:
+            positions, _ = self.bead_state()
+        return self._column_median(positions, positions[:, 1] + self.bead_radii, lowest=False)
+
+    def base_height(self, positions: np.ndarray | None = None) -> float:
+        """Height of the bed's underside (m): like :meth:`surface_height` with each column's lowest bead bottom.
+
+        0 while the bed rests on the floor; the gap beneath it while it flies.
+        """
+        if positions is None:
+            positions, _ = self.bead_state()
+        return self._column_median(positions, positions[:, 1] - self.bead_radii, lowest=True)
+
+    def max_penetration_m(self) -> float:
+        """Deepest contact penetration (m) among the contacts pymunk holds now (0 when none)."""
+        buf = self._contact_buffer
+        buf.clear()
+        pymunk.batch.get_space_arbiters(self.space, _CONTACT_FIELDS, buf)
+        distances = np.frombuffer(buf.float_buf(), dtype=np.float64)
+        return float(max(0.0, -distances.min())) if distances.size else 0.0

@@ -1,0 +1,66 @@
+import numpy as np
+import pytest
+
+from sandbox.scene import Tracker
+from sandbox.tracker import IntruderTracker, direction, fit_velocity
+
+
+def test_noise_free_line_gives_its_slope_exactly():
+    t = np.arange(40) * 0.085
+    est = fit_velocity(t, 0.02 + 0.0123 * t)
+    assert est.velocity_m_s == pytest.approx(0.0123, rel=1e-12)
+    assert est.se_m_s < 1e-12
+
+
+@pytest.mark.parametrize("noise", ["random_walk", "random_walk_plus_jitter"])
+def test_confidence_interval_covers_the_true_drift(noise):
+    rng = np.random.default_rng(11)
+    n, trials, covered = 60, 600, 0
+    t = np.arange(n) * 0.085
+    for _ in range(trials):
+        y = 0.01 * t + np.cumsum(rng.normal(0, 1e-3, n))
+        if noise == "random_walk_plus_jitter":
+            y += rng.normal(0, 3e-3, n)
+        est = fit_velocity(t, y)
+        covered += abs(est.velocity_m_s - 0.01) < est.ci95_m_s
+    assert 0.90 <= covered / trials <= 1.0
+
+
+def test_ordinary_least_squares_errors_would_fail_that_coverage():
+    # the reason for the increment-based error: plain OLS errors cover a random walk's drift far less often
+    rng = np.random.default_rng(5)
+    n, covered = 60, 0
+    t = np.arange(n) * 0.085
+    for _ in range(300):
+        y = 0.01 * t + np.cumsum(rng.normal(0, 1e-3, n))
+        slope, intercept = np.polyfit(t, y, 1)
+        resid = y - (slope * t + intercept)
+        se = np.sqrt(resid @ resid / (n - 2) / ((t - t.mean()) @ (t - t.mean())))
+        covered += abs(slope - 0.01) < 2.0 * se
+    assert covered / 300 < 0.5
+
+
+def test_tracker_stops_once_the_intruder_sits_at_the_surface():
+    tracker = IntruderTracker(Tracker(margin_m=0.005, exit_cycles=3, min_samples=4), intruder_radius_m=0.01)
+    surface = 0.10
+    heights = [0.03, 0.04, 0.05, 0.06, 0.07, 0.09, 0.091, 0.092]
+    for k, y in enumerate(heights):
+        tracker.add(k, 0.1 * k, 0.05, y, surface, 0.0)
+        if tracker.done:
+            break
+    assert tracker.stop_reason == "reached_surface" and k == 7
+    est = tracker.estimate()
+    assert est.samples == 5 and est.velocity_m_s == pytest.approx(0.1, rel=1e-9)
+    assert direction(est) == "rise"
+
+
+def test_tracker_can_stop_on_precision():
+    tracker = IntruderTracker(Tracker(stop_rel_ci95=0.1, min_samples=6), intruder_radius_m=0.01)
+    rng = np.random.default_rng(0)
+    for k in range(500):
+        tracker.add(k, 0.085 * k, 0.05, 0.02 - 1e-5 * k + rng.normal(0, 1e-5), 0.2, 0.0)
+        if tracker.done:
+            break
+    assert tracker.stop_reason == "precision"
+    est = tracker.estimate()
+    assert est.ci95_m_s < 0.1 * abs(est.velocity_m_s) and direction(est) == "sink"
