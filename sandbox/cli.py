@@ -49,6 +49,19 @@ def build_parser() -> argparse.ArgumentParser:
                        help="fit F and ν0 to a CSV with columns density_ratio, velocity_mm_s "
                             "[, velocity_se_mm_s] (a sweep's results.csv works)")
     model.add_argument("--json", action="store_true", help="print one JSON object")
+
+    sweep = sub.add_parser("sweep", help="density ratios x seeds (x varied fields): results.csv, fit.json, "
+                                         "comparison.png; resumable")
+    _add_scene_args(sweep)
+    sweep.add_argument("--ratios", required=True, help="comma-separated density ratios, e.g. 0.2,0.5,2,3,5")
+    sweep.add_argument("--seeds", type=int, default=4, help="runs per point, seeds scene.seed, scene.seed+1, ...")
+    sweep.add_argument("--vary", action="append", default=[], metavar="FIELD=V1,V2",
+                       help="also sweep another field, crossed with the ratios (repeatable)")
+    where = sweep.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
+    where.add_argument("--dask", metavar="ADDRESS", help="submit to an existing Dask scheduler, e.g. tcp://host:8786")
+    sweep.add_argument("--out", type=Path, required=True, help="directory for results.csv, fit.json, comparison.png")
+    _add_quiet(sweep)
     return parser
 
 
@@ -206,4 +219,41 @@ def _fit_from_csv(path: Path, gamma: float):
         raise InputError(f"{path}: {exc}") from None
 
 
-COMMANDS = {"list": cmd_list, "fields": cmd_fields, "run": cmd_run, "model": cmd_model}
+def cmd_sweep(args) -> int:
+    import os
+
+    from .scene import load_scene, parse_overrides, resolve_scene_path
+    from .sweep import parse_list, parse_vary, plan, run_sweep
+
+    overrides = parse_overrides(args.overrides)
+    base = load_scene(args.scene, overrides)
+    import tomllib
+
+    raw = tomllib.loads(resolve_scene_path(args.scene).read_text(encoding="utf-8"))
+    ratios = parse_list("--ratios", args.ratios)
+    for ratio in ratios:
+        if isinstance(ratio, bool) or not isinstance(ratio, (int, float)) or not (ratio > 0 and ratio < float("inf")):
+            raise InputError(f"--ratios {args.ratios}: {ratio!r}: allowed: finite numbers > 0")
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers {args.workers}: allowed: an integer >= 1")
+    tasks = plan(base, raw, [float(r) for r in ratios], args.seeds, parse_vary(args.vary), overrides)
+    _check_out_dir(args.out)
+    fit = run_sweep(tasks, args.out, workers=args.workers, dask_address=args.dask, progress=not args.quiet)
+    runs = fit["sweep"]
+    print(f"{runs['runs']} runs ({runs['ran_now']} now, {runs['wall_time_s']:.1f} s wall on {runs['executor']}) "
+          f"-> {args.out}/results.csv, fit.json, comparison.png")
+    for group in fit["groups"]:
+        label = ", ".join(f"{k}={v}" for k, v in group["vary"].items()) or "all runs"
+        if "slope_mm_s" in group:
+            print(f"{label}: v = {group['slope_mm_s']:.3g}·ρi/ρm {group['intercept_mm_s']:+.3g} mm/s, "
+                  f"R² = {group['r2']:.3f}, slope/(−intercept) = {group['slope_over_minus_intercept']:.3g}, "
+                  f"F = {group['F_mm_s']:.3g} ± {group['F_se_mm_s']:.2g} mm/s, ν0 = {group['nu0_per_s']:.4g} s⁻¹")
+        else:
+            print(f"{label}: {group.get('note', 'no fit')}")
+    failed = sum(m["failed"] for g in fit["groups"] for m in g["per_ratio"])
+    if failed:
+        print(f"{failed} runs failed; their reasons are in results.csv (status, error)")
+    return 0
+
+
+COMMANDS = {"list": cmd_list, "fields": cmd_fields, "run": cmd_run, "model": cmd_model, "sweep": cmd_sweep}

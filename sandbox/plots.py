@@ -1,0 +1,111 @@
+"""Plots (matplotlib, headless Agg): an adapter around results, never imported by the core."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+PAPER_F_MM_S = 12.0
+COMPARISON_SIZE_PX = (1400, 560)
+_DPI = 100
+
+
+def _float(value):
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return None
+    return number if math.isfinite(number) else None
+
+
+def _read_trajectory(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    with open(path, newline="", encoding="utf-8") as handle:
+        rows = list(csv.DictReader(handle))
+    t = np.array([float(r["time_s"]) for r in rows])
+    y = np.array([float(r["intruder_y_m"]) for r in rows])
+    inside = np.array([r["in_window"] == "1" for r in rows], dtype=bool)
+    return t, y, inside
+
+
+def comparison_plot(rows: list[dict], fit: dict, path: Path, trajectories_dir: Path | None = None,
+                    title: str | None = None) -> None:
+    """Measured v against ρi/ρm with the fitted, model and paper lines; and sample trajectories y(t)."""
+    fig, (ax, ax_traj) = plt.subplots(1, 2, figsize=(COMPARISON_SIZE_PX[0] / _DPI, COMPARISON_SIZE_PX[1] / _DPI),
+                                      dpi=_DPI, gridspec_kw={"width_ratios": [1.35, 1]})
+    groups = fit.get("groups", [])
+    all_ratios = [float(r["density_ratio"]) for r in rows] or [0.2, 5.0]
+    x_line = np.linspace(0, max(all_ratios) * 1.05, 50)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for index, group in enumerate(groups):
+        colour = colours[index % len(colours)]
+        label = ", ".join(f"{k}={v}" for k, v in group["vary"].items()) or "measured"
+        members = [r for r in rows if json.loads(r["group"]) == group["vary"] and r["status"] == "ok"]
+        xs = [float(r["density_ratio"]) for r in members if _float(r["velocity_mm_s"]) is not None]
+        ys = [_float(r["velocity_mm_s"]) for r in members if _float(r["velocity_mm_s"]) is not None]
+        ax.scatter(xs, ys, s=10, color=colour, alpha=0.35, linewidths=0)
+        means = [m for m in group["per_ratio"] if "mean_velocity_mm_s" in m]
+        ax.errorbar([m["density_ratio"] for m in means], [m["mean_velocity_mm_s"] for m in means],
+                    yerr=[m.get("ci95_mm_s") or 0 for m in means], fmt="o", color=colour, capsize=4,
+                    label=f"{label} (mean ± 95 % CI)")
+        if "slope_mm_s" in group:
+            ax.plot(x_line, group["slope_mm_s"] * x_line + group["intercept_mm_s"], "-", color=colour, lw=1.5,
+                    label=f"fit: {group['slope_mm_s']:.2f}·ρi/ρm {group['intercept_mm_s']:+.2f} mm/s, "
+                          f"R² = {group['r2']:.2f}")
+            if group.get("F_mm_s") and math.isfinite(group["F_mm_s"]):
+                ax.plot(x_line, group["F_mm_s"] * (x_line - 1), "--", color=colour, lw=1,
+                        label=f"model F(ρi/ρm − 1), fitted F = {group['F_mm_s']:.2f} mm/s")
+    ax.plot(x_line, PAPER_F_MM_S * (x_line - 1), ":", color="black", lw=1.2, label="paper: F = 12 mm/s")
+    ax.axhline(0, color="grey", lw=0.8)
+    ax.axvline(1, color="grey", lw=0.5, ls=":")
+    ax.set_xlabel("density ratio ρi/ρm")
+    ax.set_ylabel("intruder velocity (mm/s)")
+    ax.set_title(title or "Intruder velocity against density ratio")
+    ax.legend(fontsize=7.5, loc="upper left")
+    ax.grid(alpha=0.25)
+
+    _trajectory_panel(ax_traj, rows, trajectories_dir)
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+
+
+def _trajectory_panel(ax, rows: list[dict], trajectories_dir: Path | None) -> None:
+    """The lightest and the heaviest intruder's height against time (first seed), like the paper's Fig. 2."""
+    ok = [r for r in rows if r["status"] == "ok"]
+    picks = []
+    if ok and trajectories_dir is not None:
+        ratios = sorted({float(r["density_ratio"]) for r in ok})
+        for ratio in {ratios[0], ratios[-1]}:
+            candidates = sorted((r for r in ok if float(r["density_ratio"]) == ratio), key=lambda r: int(r["seed"]))
+            for candidate in candidates:
+                path = trajectories_dir / f"{candidate['task_id']}.csv"
+                if path.exists():
+                    picks.append((ratio, candidate, path))
+                    break
+    if not picks:
+        ax.text(0.5, 0.5, "no trajectories recorded", ha="center", va="center", transform=ax.transAxes)
+        ax.set_axis_off()
+        return
+    for ratio, row, path in sorted(picks, key=lambda p: p[0]):
+        t, y, inside = _read_trajectory(path)
+        kind = "heavy" if ratio > 1 else "light"
+        line, = ax.plot(t, 1e3 * y, lw=0.9, alpha=0.8, label=f"{kind}: ρi/ρm = {ratio:g} (seed {row['seed']})")
+        v = _float(row["velocity_mm_s"])
+        if v is not None and inside.any():
+            t_in, y_in = t[inside], 1e3 * y[inside]
+            intercept = y_in.mean() - v * t_in.mean()
+            ax.plot(t_in, intercept + v * t_in, "--", color=line.get_color(), lw=1.5,
+                    label=f"fit {v:+.2f} mm/s")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("intruder height above the floor (mm)")
+    ax.set_title("Representative trajectories (strobe samples)")
+    ax.legend(fontsize=7.5)
+    ax.grid(alpha=0.25)
