@@ -32,7 +32,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sub.add_parser("list", help="one line per shipped scene")
-    sub.add_parser("fields", help="every scene field with its default and what it accepts")
+    fields = sub.add_parser("fields", help="every scene field with its default and what it accepts")
+    fields.add_argument("--markdown", action="store_true", help="as the README's Markdown table")
 
     run = sub.add_parser("run", help="shake a scene and measure the intruder's velocity")
     _add_scene_args(run)
@@ -49,6 +50,31 @@ def build_parser() -> argparse.ArgumentParser:
                        help="fit F and ν0 to a CSV with columns density_ratio, velocity_mm_s "
                             "[, velocity_se_mm_s] (a sweep's results.csv works)")
     model.add_argument("--json", action="store_true", help="print one JSON object")
+
+    render = sub.add_parser("render", help="headless video (.mp4/.gif) or PNG frames of one or more scenes side by side")
+    render.add_argument("scenes", nargs="+", metavar="SCENE",
+                        help="scene names or TOML paths; several are drawn side by side")
+    render.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a field in every panel (repeatable)")
+    render.add_argument("--side", action="append", default=[], metavar="LABEL:FIELD=V[,FIELD=V]",
+                        help="a panel of the first scene with its own overrides, e.g. 'light:intruder.density_ratio=0.2'"
+                             " (repeatable; replaces the positional panels)")
+    render.add_argument("--out", type=Path, required=True, help="FILE.mp4, FILE.gif, or a directory for PNG frames")
+    render.add_argument("--fps", type=float, default=30.0, help="frames per second of video (default 30)")
+    render.add_argument("--size", default="1280x720", help="WIDTHxHEIGHT in pixels (default 1280x720)")
+    render.add_argument("--speed", type=float, default=1.0, help="simulated seconds per video second (0.25: slow motion)")
+    render.add_argument("--view", choices=("lab", "container"), default="lab", help="box moving (lab) or fixed")
+    render.add_argument("--duration", type=float, help="stop after this many simulated seconds")
+    render.add_argument("--no-trail", action="store_true", help="no intruder trail")
+    render.add_argument("--no-hud", action="store_true", help="no text overlay")
+    render.add_argument("--no-plot", action="store_true", help="no inset plot")
+    _add_quiet(render)
+
+    view = sub.add_parser("view", help="interactive window: pause, step, reset, change ρi/ρm and Γ live")
+    _add_scene_args(view)
+    view.add_argument("--size", default="1280x720", help="window size (default 1280x720)")
+    view.add_argument("--fps", type=float, default=60.0, help="frame rate (default 60)")
+    view.add_argument("--frames", type=int, help="quit after this many frames (scripted captures, tests)")
 
     sweep = sub.add_parser("sweep", help="density ratios x seeds (x varied fields): results.csv, fit.json, "
                                          "comparison.png; resumable")
@@ -89,6 +115,11 @@ def cmd_list(args) -> int:
 def cmd_fields(args) -> int:
     from .scene import field_docs
 
+    if args.markdown:
+        print("| field | default | meaning (accepted values) |\n|---|---|---|")
+        for name, default, doc in field_docs():
+            print(f"| `{name}` | {default} | {doc} |")
+        return 0
     for name, default, doc in field_docs():
         print(f"{name:<32} {default:<12} {doc}")
     return 0
@@ -219,6 +250,77 @@ def _fit_from_csv(path: Path, gamma: float):
         raise InputError(f"{path}: {exc}") from None
 
 
+def _positive(option: str, value: float | None) -> None:
+    import math
+
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise InputError(f"{option} {value!r}: allowed: a finite number > 0")
+
+
+def _render_panels(args):
+    """(scenes, labels) for `sandbox render`: the positional scenes, or --side panels of the first."""
+    from .scene import load_scene, parse_overrides
+
+    common = parse_overrides(args.overrides)
+    if not args.side:
+        scenes = [load_scene(name, common) for name in args.scenes]
+        return scenes, [scene.name for scene in scenes]
+    scenes, labels = [], []
+    for panel in args.side:
+        label, sep, rest = panel.partition(":")
+        if not sep or not label.strip():
+            raise InputError(f"--side {panel}: expected LABEL:FIELD=VALUE[,FIELD=VALUE], e.g. light:intruder.density_ratio=0.2")
+        extra = parse_overrides([item for item in rest.split(",") if item.strip()])
+        scenes.append(load_scene(args.scenes[0], {**common, **extra}))
+        labels.append(label.strip())
+    return scenes, labels
+
+
+def cmd_render(args) -> int:
+    from .experiment import Experiment
+    from .video import parse_size, render_video
+
+    _positive("--fps", args.fps)
+    _positive("--speed", args.speed)
+    _positive("--duration", args.duration)
+    size = parse_size(args.size)
+    scenes, labels = _render_panels(args)
+    if args.out.exists() and args.out.suffix.lower() not in (".mp4", ".gif") and not args.out.is_dir():
+        raise InputError(f"--out {args.out}: allowed: a .mp4 or .gif file, or a directory for PNG frames")
+    experiments = [Experiment(scene) for scene in scenes]
+    try:
+        figures = render_video(experiments, labels, args.out, fps=args.fps, size=size, speed=args.speed,
+                               view=args.view, duration_s=args.duration, progress=not args.quiet,
+                               trail=not args.no_trail, hud=not args.no_hud, plot=not args.no_plot)
+    except NumericalError as exc:
+        print(f"sandbox: numerical trouble while rendering: {exc}", file=sys.stderr)
+        return EXIT_NUMERICAL
+    print(f"{figures['frames']} frames {size[0]}x{size[1]} at {args.fps:g} fps ({figures['sim_time_s']:.2f} s simulated, "
+          f"x{args.speed:g}) -> {args.out}; {figures['wall_time_s']:.1f} s wall, "
+          f"{figures['draw_ms_per_frame']:.2f} ms to draw a frame")
+    return 0
+
+
+def cmd_view(args) -> int:
+    from .video import parse_size
+
+    scene = _load(args)
+    size = parse_size(args.size)
+    _positive("--fps", args.fps)
+    if args.frames is not None and args.frames < 1:
+        raise InputError(f"--frames {args.frames}: allowed: an integer >= 1")
+    import pygame
+
+    from .viewer import Viewer
+
+    try:
+        Viewer(scene, size=size, fps=args.fps).run(frames=args.frames)
+    except pygame.error as exc:
+        raise InputError(f"sandbox view: cannot open a window ({exc}); it needs a display "
+                         "(use `sandbox render` for headless video)") from None
+    return 0
+
+
 def cmd_sweep(args) -> int:
     import os
 
@@ -256,4 +358,5 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-COMMANDS = {"list": cmd_list, "fields": cmd_fields, "run": cmd_run, "model": cmd_model, "sweep": cmd_sweep}
+COMMANDS = {"list": cmd_list, "fields": cmd_fields, "run": cmd_run, "model": cmd_model, "sweep": cmd_sweep,
+            "render": cmd_render, "view": cmd_view}

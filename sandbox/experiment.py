@@ -39,6 +39,7 @@ class Experiment:
         self.next_strobe_step = self._strobe_step(0)
         self.error: NumericalError | None = None
         self.shake_wall_time_s = 0.0
+        self._prediction = None
 
     def _strobe_step(self, cycle: int) -> int:
         phase_fraction = self.scene.tracker.strobe_phase_rad / (2 * math.pi)
@@ -104,6 +105,14 @@ class Experiment:
             bar.close()
         return self.summary()
 
+    def model_prediction(self):
+        """The model for the world's current Γ and density ratio (both can change live in the viewer)."""
+        key = (self.world.drive.gamma, self.world.density_ratio)
+        if self._prediction is None or self._prediction[0] != key:
+            scene = self.scene
+            self._prediction = (key, predict(key[0], scene.model.nu0_per_s, key[1], scene.shaking.frequency_hz))
+        return self._prediction[1]
+
     def trajectory_sha256(self) -> str:
         rows = np.asarray([row[1:6] for row in self.tracker.rows()], dtype=np.float64)
         return hashlib.sha256(rows.tobytes()).hexdigest()
@@ -112,7 +121,7 @@ class Experiment:
         """The run's results, every velocity in mm/s (see README, "What the output means")."""
         scene, world = self.scene, self.world
         estimate = self.tracker.estimate()
-        prediction = predict(scene.shaking.gamma, scene.model.nu0_per_s, world.density_ratio, scene.shaking.frequency_hz)
+        prediction = self.model_prediction()
         wall = self.build_wall_time_s + self.shake_wall_time_s
         sim_time = world.time_s
 
@@ -126,7 +135,7 @@ class Experiment:
             "status": "numerical_error" if self.error else "ok",
             "stop_reason": self.stop_reason or "running",
             "density_ratio": world.density_ratio,
-            "gamma": scene.shaking.gamma,
+            "gamma": world.drive.gamma,
             "frequency_hz": scene.shaking.frequency_hz,
             "amplitude_m": scene.shaking.amplitude_m,
             "waveform": scene.shaking.waveform,

@@ -215,9 +215,17 @@ class Model:
 
 @dataclass(frozen=True)
 class Gas:
-    """Interstitial gas (``none``: vacuum)."""
+    """Interstitial gas in the bed's pores (see sandbox/gas.py for the equations)."""
 
-    model: str = param("none", Check("str", choices=("none",)), "none (vacuum)")
+    model: str = param("none", Check("str", choices=("none", "held", "darcy")),
+                       "none: vacuum; held: low-permeability limit (the gas holds the bed while g_eff > 0); "
+                       "darcy: finite permeability, Darcy flow as the bed moves against the base")
+    viscosity_pa_s: float = param(1.8e-5, POSITIVE, "gas viscosity μ (air at 20 °C)")
+    grain_diameter_m: float = param(230e-6, POSITIVE,
+                                    "grain size of the real bed the discs stand for (Carman–Kozeny permeability)")
+    porosity: float = param(0.4, Check("float", gt=0, lt=1), "porosity of the real bed (Carman–Kozeny permeability)")
+    permeability_m2: float | None = param(None, Check("float", gt=0, optional=True),
+                                          "bed permeability k; when set, replaces the Carman–Kozeny value")
 
 
 SECTIONS: dict[str, type] = {

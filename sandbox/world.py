@@ -29,6 +29,7 @@ import pymunk
 import pymunk.batch
 
 from .drive import STANDARD_GRAVITY
+from .gas import NoGas, SolidVelocityProbe, make_gas
 from .scene import Scene, lattice_rows
 
 _BODY_FIELDS = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
@@ -64,6 +65,11 @@ class World:
         self.packing_fraction = float("nan")
         self.bulk_density_kg_m3 = float("nan")
         self.settle_max_speed_m_s = float("nan")
+        self.gas = NoGas()  # the bed's bulk density picks the gas model's rates: set after settling
+        self._velocity_probe = SolidVelocityProbe(
+            self.space, np.append(self._bead_rows, self._intruder_row),
+            np.append(self.bead_radii, self.scene.intruder.radius_m), self._batch_rows)
+        self._intruder_gas_factor = 0.0
         if settle:
             self.settle()
 
@@ -204,6 +210,7 @@ class World:
         bed_area = self.scene.box.width_m * self.bed_height_m - intruder_area
         self.packing_fraction = bead_area / bed_area
         self.bulk_density_kg_m3 = self.scene.beads.density_kg_m3 * self.packing_fraction
+        self.gas = make_gas(self.scene.gas, self.bulk_density_kg_m3, self.dt)
         self.set_density_ratio(self.scene.intruder.density_ratio)
         self.step_count = 0
 
@@ -216,6 +223,9 @@ class World:
         self.intruder.mass = mass
         self.intruder.moment = pymunk.moment_for_circle(mass, 0, radius)
         self.density_ratio = density_ratio
+        # (ρm − ρi) V_i: the gas's correction force on the intruder per unit bed acceleration
+        volume = math.pi * radius**2 * self.scene.box.depth_m
+        self._intruder_gas_factor = self.bulk_density_kg_m3 * (1.0 - density_ratio) * volume
 
     def set_gamma(self, gamma: float) -> None:
         """Change the drive's Γ (same waveform and frequency); the phase carries on from the step count."""
@@ -232,6 +242,9 @@ class World:
 
     def step(self, steps: int = 1) -> None:
         """Advance ``steps`` fixed steps. The drive is evaluated from the integer step count."""
+        if self.gas.name != "none":
+            self._step_with_gas(steps)
+            return
         space_step = self.space.step
         dt = self.dt
         n = self.step_count
@@ -251,6 +264,33 @@ class World:
                 box.position = (0.0, y_now)
                 box.velocity = (0.0, (y_next - y_now) / dt)
                 space_step(dt)
+        self.step_count += steps
+
+    def _step_with_gas(self, steps: int) -> None:
+        """As :meth:`step`, plus the gas: the bed's acceleration rides on gravity, the intruder gets its correction."""
+        space, dt, gas, intruder = self.space, self.dt, self.gas, self.intruder
+        apparent_gravity = self.drive.apparent_gravity_at
+        displacement = self.drive.displacement_at
+        probe = self._velocity_probe.mean_vertical_velocity if gas.needs_state else None
+        factor = self._intruder_gas_factor
+        lab = self.frame == "lab"
+        box = self._box_body
+        n0 = self.step_count
+        y_next = displacement(n0 * dt) if lab else 0.0
+        for n in range(n0, n0 + steps):
+            g_eff = apparent_gravity((n + 0.5) * dt)
+            if lab:
+                y_now, y_next = y_next, displacement((n + 1) * dt)
+                box_velocity = (y_next - y_now) / dt
+                box.position = (0.0, y_now)
+                box.velocity = (0.0, box_velocity)
+            else:
+                box_velocity = 0.0
+            relative = probe() - box_velocity if probe is not None else 0.0
+            bed_acceleration = gas.bed_acceleration(g_eff, relative)
+            space.gravity = (0.0, (-self.gravity if lab else g_eff) + bed_acceleration)
+            intruder.force = (0.0, factor * bed_acceleration)
+            space.step(dt)
         self.step_count += steps
 
     # ------------------------------------------------------------------ observation

@@ -1,0 +1,146 @@
+r"""Interstitial gas: the force the air in the pores exerts on the bed and on the intruder.
+
+A bare rigid-body bed has no gas, and in it every intruder rises (ordinary buoyancy and
+convection). The paper's mechanism needs the bed to stay a fluid in reversed apparent gravity;
+in a real box the air is what holds the bed against the base while the apparent gravity points
+up. These models add that air. All are frame-independent (they depend on velocities relative to
+the box and on the drive's apparent gravity g_eff(t) = −g − a_box(t)) and cheap: no per-body
+Python loop per step.
+
+Physics (1-D Darcy flow in a box with a closed bottom and an open top)
+-----------------------------------------------------------------------
+With incompressible gas and solid, the volume flux through any horizontal plane is zero
+(φ v_s + ε v_g = 0), and Darcy's law ε(v_g − v_s) = −(k/μ) ∂p/∂y then gives
+
+    ∂p/∂y = (μ/k) v_s(y)                                                        (1)
+
+where v_s(y) is the solid's vertical velocity relative to the box at height y, k the bed's
+permeability and μ the gas viscosity. The gas pushes on the solid with −∂p/∂y per unit bed
+volume, shared among the grains by volume, so a grain accelerates by
+
+    a_bed(y) = −(∂p/∂y)/ρm = −β v_s(y),        β = μ/(k ρm),                     (2)
+
+with ρm = φ ρ_s the bed's bulk density. The intruder is one large impermeable solid: the same
+pressure field pushes it with −V_i ∂p/∂y = ρm V_i a_bed, a buoyancy set by the *bed's* density,
+not its own. Since the bed's acceleration is carried by the space's gravity (every disc gets
+ρ V a_bed through it), the intruder gets the correction force
+
+    F_corr = (ρm − ρi) V_i a_bed.                                                (3)
+
+``held`` (the low-permeability limit, β → ∞)
+    The bed cannot lift off the base: while g_eff > 0 the pressure gradient exactly cancels
+    it on the bed (a_bed = −g_eff, grains float weightless) and the intruder feels
+    (ρi − ρm) V_i g_eff, the paper's buoyancy in reversed gravity. No gas force while the bed
+    is pressed down (g_eff ≤ 0).
+``darcy`` (finite permeability, Kroll-type porous piston)
+    Equation (2) with v_s the mean vertical velocity of the solid (beads and intruder, by area)
+    relative to the box, from one batch read per step. The drag is applied as the exact decay
+    over one step of the velocity just measured, a = −v̄ (1 − e^{−β dt})/dt: stable at any β·dt,
+    it never reverses the bed's motion, and it is zero while the floor holds the bed still (the
+    velocity, not a prediction of it, already carries the contacts). As β → ∞ it tends to
+    ``held``; as β → 0 to vacuum.
+
+Permeability from the grain size by Carman–Kozeny, k = d² ε³ / (180 (1 − ε)²) with the
+porosity ε of the *modelled* bed (the discs stand for parcels of the real, finer sand): 230 µm
+glass beads at ε = 0.4 give k ≈ 5.2e-11 m², and with air (μ = 1.8e-5 Pa s) and ρm ≈ 1500 kg/m³
+β ≈ 230 s⁻¹ — three times ω at 11.7 Hz, so the real bed is neither held nor free.
+
+Assumptions: gas incompressible (valid while the pressure changes stay ≪ 1 atm), permeability
+uniform, flow vertical, gas inertia neglected, no gas force above the bed's surface.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk.batch
+
+
+def carman_kozeny_permeability(grain_diameter_m: float, porosity: float) -> float:
+    """k = d² ε³ / (180 (1 − ε)²), in m²."""
+    return grain_diameter_m**2 * porosity**3 / (180.0 * (1.0 - porosity) ** 2)
+
+
+class NoGas:
+    """Vacuum: no force."""
+
+    name = "none"
+    needs_state = False
+
+    def bed_acceleration(self, g_eff: float, mean_velocity: float) -> float:
+        return 0.0
+
+
+class HeldGas:
+    """Low-permeability limit: while g_eff > 0 the gas holds the bed; the intruder feels (ρi − ρm)V g_eff."""
+
+    name = "held"
+    needs_state = False
+
+    def bed_acceleration(self, g_eff: float, mean_velocity: float) -> float:
+        return -g_eff if g_eff > 0.0 else 0.0
+
+
+class DarcyGas:
+    """Finite permeability: a_bed = −β v̄ as one step's exact decay, β = μ/(k ρm), v̄ the solid's velocity vs the box."""
+
+    name = "darcy"
+    needs_state = True
+
+    def __init__(self, beta_per_s: float, dt_s: float):
+        self.beta = beta_per_s
+        self.dt = dt_s
+        self._rate = -math.expm1(-beta_per_s * dt_s) / dt_s  # (1 − e^{−β dt})/dt → β for small β dt
+
+    def bed_acceleration(self, g_eff: float, mean_velocity: float) -> float:
+        return -self._rate * mean_velocity
+
+
+def make_gas(spec, bulk_density_kg_m3: float, dt_s: float):
+    """The gas model of a scene's ``[gas]`` section, for a bed of the given bulk density."""
+    if spec.model == "none":
+        return NoGas()
+    if spec.model == "held":
+        return HeldGas()
+    return DarcyGas(relaxation_rate(spec, bulk_density_kg_m3), dt_s)
+
+
+def permeability(spec) -> float:
+    if spec.permeability_m2 is not None:
+        return spec.permeability_m2
+    return carman_kozeny_permeability(spec.grain_diameter_m, spec.porosity)
+
+
+def relaxation_rate(spec, bulk_density_kg_m3: float) -> float:
+    """β = μ/(k ρm) in 1/s: how fast the gas stops the bed moving against the base."""
+    return spec.viscosity_pa_s / (permeability(spec) * bulk_density_kg_m3)
+
+
+class SolidVelocityProbe:
+    """Mean vertical velocity of the solid, beads and intruder weighted by area, from one batch read.
+
+    The intruder counts: it is solid volume too. Leaving it out would let its own motion (beads
+    falling past a rising intruder) drive a spurious gas flow that pushes it further.
+    """
+
+    def __init__(self, space, rows: np.ndarray, radii: np.ndarray, batch_rows: int):
+        self.space = space
+        self.buffer = pymunk.batch.Buffer()
+        weights = np.zeros(batch_rows)
+        weights[rows] = radii**2
+        self.weights = weights / weights.sum()
+
+    def mean_vertical_velocity(self) -> float:
+        buf = self.buffer
+        buf.clear()
+        pymunk.batch.get_space_bodies(self.space, pymunk.batch.BodyFields.VELOCITY, buf)
+        velocity = np.frombuffer(buf.float_buf(), dtype=np.float64)
+        return float(velocity[1::2] @ self.weights)
+
+
+def intruder_correction_force(bulk_density_kg_m3: float, intruder_density_kg_m3: float, volume_m3: float,
+                              bed_acceleration: float) -> float:
+    """Equation (3): (ρm − ρi) V_i a_bed, in N."""
+    return (bulk_density_kg_m3 - intruder_density_kg_m3) * volume_m3 * bed_acceleration
+
