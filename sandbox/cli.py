@@ -76,6 +76,12 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--fps", type=float, default=60.0, help="frame rate (default 60)")
     view.add_argument("--frames", type=int, help="quit after this many frames (scripted captures, tests)")
 
+    stress = sub.add_parser("stress", help="stability map over dt x (Γ, mass ratio, restitution, iterations, beads)")
+    stress.add_argument("--quick", action="store_true", help="a few cells only (seconds)")
+    stress.add_argument("--out", type=Path, default=Path("stress"), help="directory (default ./stress)")
+    stress.add_argument("--workers", type=int, help="worker processes (default: one per core)")
+    _add_quiet(stress)
+
     sweep = sub.add_parser("sweep", help="density ratios x seeds (x varied fields): results.csv, fit.json, "
                                          "comparison.png; resumable")
     _add_scene_args(sweep)
@@ -321,6 +327,20 @@ def cmd_view(args) -> int:
     return 0
 
 
+def cmd_stress(args) -> int:
+    from .stress import run_stress
+
+    _check_out_dir(args.out)
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers {args.workers}: allowed: an integer >= 1")
+    summary = run_stress(args.out, quick=args.quick, workers=args.workers, progress=not args.quiet)
+    print(f"{summary['stable']} of {summary['valid']} valid cells finished cleanly "
+          f"({100 * summary['stable_share']:.0f} %); tripped: "
+          + ", ".join(f"{k} {v}" for k, v in summary["tripped"].items() if v)
+          + f" -> {args.out}/stress.csv, stress.png")
+    return 0
+
+
 def cmd_sweep(args) -> int:
     import os
 
@@ -359,4 +379,4 @@ def cmd_sweep(args) -> int:
 
 
 COMMANDS = {"list": cmd_list, "fields": cmd_fields, "run": cmd_run, "model": cmd_model, "sweep": cmd_sweep,
-            "render": cmd_render, "view": cmd_view}
+            "render": cmd_render, "view": cmd_view, "stress": cmd_stress}

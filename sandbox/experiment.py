@@ -160,6 +160,7 @@ class Experiment:
             "beads": len(world.beads),
             "escaped": self.guards.escaped,
             "max_overlap_ratio": self.guards.max_overlap_ratio,
+            "max_energy_ratio": self.guards.max_energy_ratio,
             "bed_height_m": world.bed_height_m,
             "packing_fraction": world.packing_fraction,
             "bulk_density_kg_m3": world.bulk_density_kg_m3,

@@ -33,6 +33,7 @@ class Guards:
         self.radius = world.mean_bead_radius
         self.speed_scale = max(world.drive.peak_velocity(), math.sqrt(world.gravity * scene.box.height_m))
         self.max_overlap_ratio = 0.0
+        self.max_energy_ratio = 0.0  # mean specific kinetic energy over ½·(speed scale)², worst seen
         self.escaped = 0
         self.checks = 0
 
@@ -69,6 +70,7 @@ class Guards:
                        f"{settings.max_speed_factor:g} x the drive's speed scale {self.speed_scale:.3g} m/s; "
                        f"lower solver.dt_s (now {scene.solver.dt_s:g} s)", t, cycle, speed_m_s=fastest)
         specific_energy = 0.5 * float(speed2.mean())
+        self.max_energy_ratio = max(self.max_energy_ratio, specific_energy / (0.5 * self.speed_scale**2))
         limit = settings.max_energy_factor * 0.5 * self.speed_scale**2
         if specific_energy > limit:
             self._trip("energy", f"kinetic energy ran away at {when}: {specific_energy:.3g} J/kg per disc against "

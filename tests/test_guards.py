@@ -1,0 +1,54 @@
+"""Every guard trips on a scene built to trip it: exit 3, a message that names it, diagnostics in --out."""
+
+import json
+import math
+
+import pytest
+
+from sandbox.cli import main
+from sandbox.errors import NumericalError
+from sandbox.experiment import Experiment
+from sandbox.scene import load_scene
+
+TRIPS = [
+    # thin walls, a coarse step and a violent drive: discs tunnel out of the box
+    ("escaped", {"box.wall_thickness_m": 0.0005, "solver.dt_s": 0.004, "shaking.gamma": 20}, "outside the box"),
+    # a violent drive at a coarse step: contacts sink a whole radius deep
+    ("overlap", {"shaking.gamma": 12, "solver.dt_s": 0.002}, "penetration"),
+    # thresholds pulled below what the drive gives: the checks themselves must fire
+    ("speed", {"guards.max_speed_factor": 0.05}, "relative to the box"),
+    ("energy", {"guards.max_energy_factor": 1e-4, "guards.max_speed_factor": 1e6}, "kinetic energy ran away"),
+]
+
+
+@pytest.mark.parametrize("guard,overrides,phrase", TRIPS)
+def test_guard_trips_with_exit_3_and_writes_its_diagnostics(tmp_path, capsys, guard, overrides, phrase):
+    out = tmp_path / "run"
+    argv = ["run", "smoke", "--out", str(out), "--quiet", "--json"]
+    for key, value in overrides.items():
+        argv += ["--set", f"{key}={value}"]
+    assert main(argv) == 3
+    captured = capsys.readouterr()
+    assert phrase in captured.err and "Traceback" not in captured.err
+    assert "t = " in captured.err  # when it broke
+    summary = json.loads(captured.out)
+    assert summary["status"] == "numerical_error" and summary["diagnostics"]["guard"] == guard
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert on_disk["diagnostics"]["guard"] == guard and on_disk["stop_reason"] == "numerical_error"
+    assert (out / "trajectory.csv").exists()
+
+
+def test_a_nan_in_the_state_is_caught_at_the_next_strobe():
+    experiment = Experiment(load_scene("smoke"))
+    experiment.advance_to(50)
+    experiment.world.beads[7].velocity = (math.nan, 0.0)
+    with pytest.raises(NumericalError) as info:
+        experiment.advance_to(10_000)
+    assert info.value.diagnostics["guard"] == "non_finite"
+    assert experiment.summary()["status"] == "numerical_error"
+    assert "lower solver.dt_s" in str(info.value)
+
+
+def test_the_shipped_settings_trip_nothing_on_the_violent_cells_that_do_trip_at_a_coarse_step():
+    summary = Experiment(load_scene("smoke", {"shaking.gamma": 12, "duration_s": 1.0})).run()
+    assert summary["status"] == "ok" and summary["max_overlap_ratio"] < 0.3
