@@ -76,6 +76,13 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--fps", type=float, default=60.0, help="frame rate (default 60)")
     view.add_argument("--frames", type=int, help="quit after this many frames (scripted captures, tests)")
 
+    bench = sub.add_parser("bench", help="benchmarks: validation, pareto, time-to-answer, overhead, scaling")
+    bench.add_argument("names", nargs="*", metavar="NAME", help="cases to run (default: all; see --list)")
+    bench.add_argument("--list", action="store_true", help="name the cases")
+    bench.add_argument("--quick", action="store_true", help="small versions (seconds), as the tests run them")
+    bench.add_argument("--json", action="store_true", help="print one JSON object with every result")
+    bench.add_argument("--out", type=Path, help="results directory (default benchmarks/results)")
+
     stress = sub.add_parser("stress", help="stability map over dt x (Γ, mass ratio, restitution, iterations, beads)")
     stress.add_argument("--quick", action="store_true", help="a few cells only (seconds)")
     stress.add_argument("--out", type=Path, default=Path("stress"), help="directory (default ./stress)")
@@ -327,6 +334,55 @@ def cmd_view(args) -> int:
     return 0
 
 
+def cmd_bench(args) -> int:
+    from .bench import CASES, DEFAULT_OUT, run_cases
+
+    if args.list:
+        for name, fn in CASES.items():
+            print(f"{name:<16} {(fn.__doc__ or '').strip().splitlines()[0] if fn.__doc__ else ''}")
+        return 0
+    unknown = [n for n in args.names if n not in CASES]
+    if unknown:
+        raise InputError(f"sandbox bench: unknown case {', '.join(unknown)}; cases: {', '.join(CASES)}")
+    _check_out_dir(args.out)
+    results = run_cases(args.names or list(CASES), args.quick, args.out or DEFAULT_OUT)
+    if args.json:
+        print(json.dumps(results))
+        return 0
+    for name in args.names or list(CASES):
+        print(f"{name}: {bench_headline(name, results[name])}")
+    return 0
+
+
+def bench_headline(name: str, r: dict) -> str:
+    """One line per benchmark case for the terminal."""
+    if name == "validation":
+        return (f"free-fall order {r['free_fall']['order']:.3f}; bouncing disc: impacts within "
+                f"{r['bouncing_disc']['time_error_steps']:.2f} steps, velocities within "
+                f"{100 * r['bouncing_disc']['velocity_error']:.2f} %; column overlap "
+                f"{r['settled_column']['max_overlap_ratio']:.4f} r; elastic gas energy drift "
+                f"{100 * r['elastic_gas']['max_energy_drift']:.2f} %; passed: {r['passed']}")
+    if name == "overhead":
+        return f"overhead_ratio {r['overhead_ratio']:.3f} (target <= {r['target']})"
+    if name == "scaling":
+        return ", ".join(f"{row['discs']:.0f}: {row['us_per_disc_step']:.3f} us/disc-step, "
+                         f"{row['bytes_per_disc'] / 1024:.1f} KiB/disc" for row in r["rows"])
+    if name == "time-to-answer":
+        parts = []
+        for key in ("sandbox", "first_attempt_pymunk", "box2d_v3"):
+            v = r[key]
+            if "skipped" in v:
+                parts.append(f"{key}: skipped ({v['skipped']})")
+            else:
+                ratio = f", x{v['wall_time_over_sandbox']:.2f}" if "wall_time_over_sandbox" in v else ""
+                parts.append(f"{key}: {v['wall_time_s']:.1f} s ({v['stop_reason']}{ratio})")
+        return "; ".join(parts)
+    if name == "pareto":
+        best = {scene: rows[0] if rows else None for scene, rows in r["front"].items()}
+        return "; ".join(f"{scene}: {len(r['front'][scene])} settings on the front" for scene in best)
+    return ""
+
+
 def cmd_stress(args) -> int:
     from .stress import run_stress
 
@@ -379,4 +435,4 @@ def cmd_sweep(args) -> int:
 
 
 COMMANDS = {"list": cmd_list, "fields": cmd_fields, "run": cmd_run, "model": cmd_model, "sweep": cmd_sweep,
-            "render": cmd_render, "view": cmd_view, "stress": cmd_stress}
+            "render": cmd_render, "view": cmd_view, "stress": cmd_stress, "bench": cmd_bench}

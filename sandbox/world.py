@@ -36,6 +36,41 @@ _BODY_FIELDS = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCI
 _CONTACT_FIELDS = pymunk.batch.ArbiterFields.DISTANCE_1 | pymunk.batch.ArbiterFields.DISTANCE_2
 
 
+def column_median(x: np.ndarray, values: np.ndarray, width_m: float, bead_radius_m: float, lowest: bool) -> float:
+    """Median over columns two bead diameters wide of each column's highest (or lowest) value.
+
+    With bead tops it is the bed's surface, with bead bottoms its underside; a few flying
+    beads move single columns, not the median.
+    """
+    columns = max(1, int(width_m / (4 * bead_radius_m)))
+    col = np.clip((x / width_m * columns).astype(np.intp), 0, columns - 1)
+    extreme = np.full(columns, np.inf if lowest else -np.inf)
+    (np.minimum if lowest else np.maximum).at(extreme, col, values)
+    extreme = extreme[np.isfinite(extreme)]
+    return float(np.median(extreme)) if extreme.size else 0.0
+
+
+def configure_space(solver, bead_radius_m: float, bodies: int) -> tuple[pymunk.Space, str]:
+    """A pymunk Space with the sandbox's contact settings, scaled to the bead radius.
+
+    Returns the space and the broadphase used. Shared by the world and the benchmarks, so that
+    what is validated is what ships.
+    """
+    space = pymunk.Space()
+    space.iterations = solver.iterations
+    space.collision_slop = solver.slop_ratio * bead_radius_m
+    # collision_bias is "fraction of overlap left after one second": remove the asked fraction
+    # per step, whatever the step.
+    space.collision_bias = (1.0 - solver.overlap_correction) ** (1.0 / solver.dt_s) if solver.overlap_correction < 1 else 0.0
+    space.collision_persistence = solver.collision_persistence
+    broadphase = solver.broadphase
+    if broadphase == "auto":
+        broadphase = "hash" if bodies >= 64 else "tree"
+    if broadphase == "hash":
+        space.use_spatial_hash(solver.hash_cell_diameters * 2 * bead_radius_m, max(1000, 6 * (bodies + 1)))
+    return space, broadphase
+
+
 class World:
     """A shaken box of discs with one intruder, built from a scene and settled.
 
@@ -75,22 +110,8 @@ class World:
 
     # ------------------------------------------------------------------ construction
     def _make_space(self) -> pymunk.Space:
-        solver = self.scene.solver
-        space = pymunk.Space()
-        space.iterations = solver.iterations
-        space.collision_slop = solver.slop_ratio * self.scene.beads.radius_m
-        # collision_bias is "fraction of overlap left after one second": remove the asked
-        # fraction per step, whatever the step.
-        space.collision_bias = (1.0 - solver.overlap_correction) ** (1.0 / self.dt) if solver.overlap_correction < 1 else 0.0
-        space.collision_persistence = solver.collision_persistence
+        space, self.broadphase = configure_space(self.scene.solver, self.scene.beads.radius_m, self.scene.beads.count)
         space.gravity = (0.0, -self.gravity)
-        broadphase = solver.broadphase
-        if broadphase == "auto":
-            broadphase = "hash" if self.scene.beads.count >= 64 else "tree"
-        if broadphase == "hash":
-            cell = solver.hash_cell_diameters * 2 * self.scene.beads.radius_m
-            space.use_spatial_hash(cell, max(1000, 6 * (self.scene.beads.count + 1)))
-        self.broadphase = broadphase
         return space
 
     def _make_box(self) -> pymunk.Body | None:
@@ -337,21 +358,12 @@ class World:
         p = self.intruder.position
         return p.x, p.y - self.box_offset_m()
 
-    def _column_median(self, positions: np.ndarray, values: np.ndarray, lowest: bool) -> float:
-        """Median over columns two bead diameters wide of each column's highest (or lowest) value."""
-        width = self.scene.box.width_m
-        columns = max(1, int(width / (4 * self.scene.beads.radius_m)))
-        col = np.clip((positions[:, 0] / width * columns).astype(np.intp), 0, columns - 1)
-        extreme = np.full(columns, np.inf if lowest else -np.inf)
-        (np.minimum if lowest else np.maximum).at(extreme, col, values)
-        extreme = extreme[np.isfinite(extreme)]
-        return float(np.median(extreme)) if extreme.size else 0.0
-
     def surface_height(self, positions: np.ndarray | None = None) -> float:
         """Bed surface height (m): median over columns two bead diameters wide of the highest bead top."""
         if positions is None:
             positions, _ = self.bead_state()
-        return self._column_median(positions, positions[:, 1] + self.bead_radii, lowest=False)
+        return column_median(positions[:, 0], positions[:, 1] + self.bead_radii, self.scene.box.width_m,
+                             self.scene.beads.radius_m, lowest=False)
 
     def base_height(self, positions: np.ndarray | None = None) -> float:
         """Height of the bed's underside (m): like :meth:`surface_height` with each column's lowest bead bottom.
@@ -360,7 +372,8 @@ class World:
         """
         if positions is None:
             positions, _ = self.bead_state()
-        return self._column_median(positions, positions[:, 1] - self.bead_radii, lowest=True)
+        return column_median(positions[:, 0], positions[:, 1] - self.bead_radii, self.scene.box.width_m,
+                             self.scene.beads.radius_m, lowest=True)
 
     def max_penetration_m(self) -> float:
         """Deepest contact penetration (m) among the contacts pymunk holds now (0 when none)."""

@@ -1,0 +1,68 @@
+"""Each benchmark case in --quick form: well-formed output, validation errors below their stated tolerances."""
+
+import json
+
+import pytest
+
+from sandbox.bench import CASES, exact_bounces
+from sandbox.cli import main
+
+
+@pytest.fixture(scope="module")
+def quick_results(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    import contextlib
+    import io
+
+    buffer = io.StringIO()
+    with contextlib.redirect_stdout(buffer):
+        assert main(["bench", "--quick", "--json", "--out", str(out)]) == 0
+    return json.loads(buffer.getvalue()), out
+
+
+def test_every_case_runs_quick_and_writes_its_file(quick_results):
+    results, out = quick_results
+    assert set(CASES) <= set(results)
+    for name in CASES:
+        on_disk = json.loads((out / f"{name}-quick.json").read_text())
+        assert on_disk["machine"]["cores"] >= 1 and on_disk["quick"] is True
+        assert on_disk["case_wall_time_s"] > 0
+
+
+def test_validation_errors_are_below_their_tolerances(quick_results):
+    v = quick_results[0]["validation"]
+    assert v["free_fall"]["passed"] and abs(v["free_fall"]["order"] - 1) < 0.05
+    assert v["bouncing_disc"]["passed"], v["bouncing_disc"]["per_case"]
+    assert v["settled_column"]["passed"] and v["settled_column"]["max_overlap_ratio"] < 0.05
+    assert v["elastic_gas"]["passed"] and v["elastic_gas"]["max_energy_drift"] < 0.05
+
+
+def test_overhead_scaling_pareto_and_time_to_answer_are_well_formed(quick_results):
+    r = quick_results[0]
+    assert r["overhead"]["identical_physics"] and r["overhead"]["overhead_ratio"] > 0.9
+    rows = r["scaling"]["rows"]
+    assert [row["discs"] for row in rows] == [101, 301]
+    assert all(row["us_per_disc_step"] > 0 and row["bytes_per_disc"] > 0 for row in rows)
+    assert r["pareto"]["front"]["smoke"], "the front has at least one setting"
+    for row in r["pareto"]["rows"]:
+        assert row["wall_s_per_sim_s"] > 0 and set(row) >= {"bias_mm_s", "spread_se_mm_s", "error_mm_s"}
+    tta = r["time-to-answer"]
+    assert tta["sandbox"]["wall_time_s"] > 0 and "first_attempt_pymunk" in tta and "box2d_v3" in tta
+
+
+def test_the_event_driven_reference_itself_is_right():
+    # e = 0 on a plate at Γ = 2.5: every flight leaves at cos ωt = 1/Γ, so impacts repeat each period
+    import math
+
+    omega = 2 * math.pi * 11.7
+    amplitude = 2.5 * 9.81 / omega**2
+    hits = exact_bounces(amplitude, omega, 0.0, 0.005, math.pi / omega, impacts=4)
+    gaps = [b[0] - a[0] for a, b in zip(hits, hits[1:])]
+    assert all(abs(g - 1 / 11.7) < 1e-9 for g in gaps)
+    assert all(abs(h[2] - (-amplitude * omega * math.sin(omega * h[0]))) < 1e-12 for h in hits)  # sticks
+
+
+def test_unknown_case_prints_the_list(capsys):
+    assert main(["bench", "nonsense"]) == 2
+    err = capsys.readouterr().err
+    assert "validation" in err and "pareto" in err and len(err.strip().splitlines()) == 1
