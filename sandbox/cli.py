@@ -377,6 +377,10 @@ def bench_headline(name: str, r: dict) -> str:
                 ratio = f", x{v['wall_time_over_sandbox']:.2f}" if "wall_time_over_sandbox" in v else ""
                 parts.append(f"{key}: {v['wall_time_s']:.1f} s ({v['stop_reason']}{ratio})")
         return "; ".join(parts)
+    if name == "render":
+        return (f"{r['discs']} discs at 1280x720: {r['draw_ms_median']:.2f} ms per frame (median; target "
+                f"{r['draw_target_ms']} ms); MP4 export {r['mp4_export_wall_s']:.1f} s against {r['headless_wall_s']:.1f} s "
+                f"headless (x{r['export_over_headless']:.2f}; target x{r['export_target']})")
     if name == "pareto":
         best = {scene: rows[0] if rows else None for scene, rows in r["front"].items()}
         return "; ".join(f"{scene}: {len(r['front'][scene])} settings on the front" for scene in best)

@@ -41,6 +41,14 @@ def comparison_plot(rows: list[dict], fit: dict, path: Path, trajectories_dir: P
     fig, (ax, ax_traj) = plt.subplots(1, 2, figsize=(COMPARISON_SIZE_PX[0] / _DPI, COMPARISON_SIZE_PX[1] / _DPI),
                                       dpi=_DPI, gridspec_kw={"width_ratios": [1.35, 1]})
     groups = fit.get("groups", [])
+    varied = {key for group in groups for key in group["vary"]}
+    if len({float(r["density_ratio"]) for r in rows}) == 1 and len(varied) == 1:
+        _against_varied_field(ax, rows, groups, varied.pop())
+        _trajectory_panel(ax_traj, rows, trajectories_dir)
+        fig.tight_layout()
+        fig.savefig(path, dpi=_DPI)
+        plt.close(fig)
+        return
     all_ratios = [float(r["density_ratio"]) for r in rows] or [0.2, 5.0]
     x_line = np.linspace(0, max(all_ratios) * 1.05, 50)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -75,6 +83,33 @@ def comparison_plot(rows: list[dict], fit: dict, path: Path, trajectories_dir: P
     fig.tight_layout()
     fig.savefig(path, dpi=_DPI)
     plt.close(fig)
+
+
+def _against_varied_field(ax, rows: list[dict], groups: list[dict], field: str) -> None:
+    """One density ratio, one varied field (e.g. the intruder radius): v against that field, with a line through 0."""
+    xs, means, cis = [], [], []
+    for group in groups:
+        m = group["per_ratio"][0]
+        if "mean_velocity_mm_s" not in m:
+            continue
+        xs.append(float(group["vary"][field]))
+        means.append(m["mean_velocity_mm_s"])
+        cis.append(m.get("ci95_mm_s") or 0.0)
+        members = [r for r in rows if json.loads(r["group"]) == group["vary"] and _float(r["velocity_mm_s"]) is not None]
+        ax.scatter([xs[-1]] * len(members), [_float(r["velocity_mm_s"]) for r in members], s=10, alpha=0.35, color="C0")
+    ax.errorbar(xs, means, yerr=cis, fmt="o", capsize=4, color="C0", label="mean ± 95 % CI over seeds")
+    if len(xs) >= 2:
+        x = np.asarray(xs)
+        slope = float(np.sum(x * np.asarray(means)) / np.sum(x * x))  # v ∝ field, through the origin
+        grid = np.linspace(0, x.max() * 1.1, 20)
+        ax.plot(grid, slope * grid, "--", color="C1", label=f"v ∝ {field}: {slope:.3g} (mm/s per unit)")
+    ratio = float(rows[0]["density_ratio"])
+    ax.axhline(0, color="grey", lw=0.8)
+    ax.set_xlabel(field)
+    ax.set_ylabel("intruder velocity (mm/s)")
+    ax.set_title(f"Velocity against {field} at ρi/ρm = {ratio:g}")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.25)
 
 
 def _trajectory_panel(ax, rows: list[dict], trajectories_dir: Path | None) -> None:

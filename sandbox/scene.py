@@ -310,12 +310,13 @@ def shipped_scenes() -> dict[str, Path]:
 def describe_scenes() -> list[str]:
     """One line per shipped scene: name and description."""
     lines = []
+    width = max((len(name) for name in shipped_scenes()), default=0) + 2
     for name, path in shipped_scenes().items():
         try:
             text = tomllib.loads(path.read_text()).get("description", "")
         except (OSError, tomllib.TOMLDecodeError):
             text = "(unreadable)"
-        lines.append(f"{name:<28} {text}")
+        lines.append(f"{name:<{width}}{text}")
     return lines
 
 
