@@ -526,26 +526,22 @@ def _plot_pareto(rows, front, path: Path) -> None:
 @case("time-to-answer")
 def time_to_answer(quick: bool, out: Path) -> dict:
     """Wall time to a ±10 % velocity: the sandbox, a first-attempt pymunk script, Box2D v3."""
-    from .baselines import first_attempt_pymunk, box2d_v3
-
-    from .experiment import Experiment
+    from .baselines import ENGINES
+    from .baselines import time_to_answer as engine_time_to_answer
     from .scene import load_scene
 
     name = "smoke" if quick else "reverse_buoyancy_heavy"
     target = 0.5 if quick else 0.1
-    limit = 3.0 if quick else 120.0
-    scene = load_scene(name, {"tracker.stop_rel_ci95": target, "duration_s": limit})
-    start = time.perf_counter()
-    summary = Experiment(scene).run()
-    sandbox = {"wall_time_s": time.perf_counter() - start, "velocity_mm_s": summary["velocity_mm_s"],
-               "ci95_mm_s": summary["velocity_ci95_mm_s"], "stop_reason": summary["stop_reason"],
-               "sim_time_s": summary["sim_time_s"], "reached_target": summary["stop_reason"] == "precision"}
-    others = {"first_attempt_pymunk": first_attempt_pymunk(scene, target, limit),
-              "box2d_v3": box2d_v3(scene, target, limit)}
-    for result in others.values():
-        if result.get("wall_time_s") and sandbox["wall_time_s"]:
-            result["wall_time_over_sandbox"] = result["wall_time_s"] / sandbox["wall_time_s"]
-    return {"scene": name, "target_rel_ci95": target, "sim_time_limit_s": limit, "sandbox": sandbox, **others}
+    budget = 3.0 if quick else 300.0
+    scene = load_scene(name, {"duration_s": 2.0} if quick else {})
+    results = {engine: engine_time_to_answer(engine, scene, target, budget) for engine in ENGINES}
+    base = results["sandbox"]["wall_time_s"]
+    for result in results.values():
+        if "wall_time_s" in result:
+            result["wall_time_over_sandbox"] = result["wall_time_s"] / base
+    return {"scene": name, "target_rel_ci95": target, "sim_budget_s": budget, **results,
+            "rule": "seeds in turn, each run stopping at surface, floor, the target or its duration, until the "
+                    "velocity (one run's own CI, then the Student-t CI of the seed mean) is within the target"}
 
 
 # ============================================================================ render
