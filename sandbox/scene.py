@@ -136,7 +136,8 @@ class Intruder:
     """The large disc whose rise or sink is measured."""
 
     radius_m: float = param(0.0125, POSITIVE, "radius")
-    density_ratio: float = param(5.0, POSITIVE, "ρi/ρm: intruder density over the settled bed's bulk density")
+    density_ratio: float = param(5.0, Check("float", gt=0, le=1e4),
+                                 "ρi/ρm: intruder density over the settled bed's bulk density")
     start_depth: float = param(0.6, FRACTION, "depth of its centre below the surface, as a fraction of the bed height")
     friction: float = param(0.5, NONNEGATIVE, "Coulomb friction")
     elasticity: float = param(0.5, COEFFICIENT, "restitution")
