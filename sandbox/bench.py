@@ -432,8 +432,13 @@ def _velocity_runs(scene_name: str, overrides: dict, seeds: list[int], workers: 
         return [r["row"] for r in pool.map(run_task, payloads)]
 
 
-PARETO_GRID = {"solver.dt_s": [1 / 1000, 1 / 2000, 1 / 4000], "solver.iterations": [5, 10, 20],
-               "solver.slop_ratio": [0.01, 0.05], "solver.broadphase": ["hash", "tree"]}
+# dt x iterations x slop on the spatial hash, plus the bounding-box tree at each dt (the broadphase
+# changes the cost and, through contact order, only the chaotic details of a run)
+PARETO_SETTINGS = (
+    [{"solver.dt_s": dt, "solver.iterations": it, "solver.slop_ratio": slop, "solver.broadphase": "hash"}
+     for dt in (1 / 1000, 1 / 2000, 1 / 4000) for it in (5, 10, 20) for slop in (0.01, 0.05)]
+    + [{"solver.dt_s": dt, "solver.iterations": 10, "solver.slop_ratio": 0.01, "solver.broadphase": "tree"}
+       for dt in (1 / 1000, 1 / 2000, 1 / 4000)])
 PARETO_REFERENCE = {"solver.dt_s": 1 / 8000, "solver.iterations": 30, "solver.slop_ratio": 0.01,
                     "solver.broadphase": "hash"}
 
@@ -441,13 +446,11 @@ PARETO_REFERENCE = {"solver.dt_s": 1 / 8000, "solver.iterations": 30, "solver.sl
 @case("pareto")
 def pareto(quick: bool, out: Path) -> dict:
     """Wall time against velocity error over solver settings; reference: the converged settings over seeds."""
-    import itertools
-
     scenes = ["smoke"] if quick else ["reverse_buoyancy_heavy", "reverse_buoyancy_light"]
-    grid = ({"solver.dt_s": [1 / 1000, 1 / 2000], "solver.iterations": [10], "solver.slop_ratio": [0.01],
-             "solver.broadphase": ["hash"]} if quick else PARETO_GRID)
-    seeds = [0, 1] if quick else [0, 1, 2, 3]
-    fixed = {"duration_s": 1.0 if quick else 10.0, "tracker.exit_cycles": 10_000}
+    settings = ([{"solver.dt_s": dt, "solver.iterations": 10, "solver.slop_ratio": 0.01, "solver.broadphase": "hash"}
+                 for dt in (1 / 1000, 1 / 2000)] if quick else PARETO_SETTINGS)
+    seeds = [0, 1] if quick else [0, 1, 2]
+    fixed = {"duration_s": 1.0 if quick else 10.0, "intruder.start_depth": 0.5}
     workers = os.cpu_count() or 1
     rows = []
     references = {}
@@ -457,9 +460,7 @@ def pareto(quick: bool, out: Path) -> dict:
         references[scene_name] = {"mean_velocity_mm_s": float(np.mean(ref_v)) if ref_v else None,
                                   "seed_std_mm_s": float(np.std(ref_v, ddof=1)) if len(ref_v) > 1 else None,
                                   "settings": PARETO_REFERENCE, "seeds": seeds}
-        keys = list(grid)
-        for combo in itertools.product(*(grid[k] for k in keys)):
-            setting = dict(zip(keys, combo))
+        for setting in settings:
             runs = _velocity_runs(scene_name, {**fixed, **setting}, seeds, workers)
             v = np.array([float(r["velocity_mm_s"]) for r in runs if r["velocity_mm_s"] is not None])
             wall = float(np.median([r["wall_time_s"] for r in runs]))

@@ -87,6 +87,8 @@ def build_parser() -> argparse.ArgumentParser:
     stress.add_argument("--quick", action="store_true", help="a few cells only (seconds)")
     stress.add_argument("--out", type=Path, default=Path("stress"), help="directory (default ./stress)")
     stress.add_argument("--workers", type=int, help="worker processes (default: one per core)")
+    stress.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
+                        help="override a field in every cell (repeatable)")
     _add_quiet(stress)
 
     sweep = sub.add_parser("sweep", help="density ratios x seeds (x varied fields): results.csv, fit.json, "
@@ -188,7 +190,9 @@ def human_summary(s: dict) -> str:
     rtf = s["realtime_factor"]
     timing = (f"simulated {s['sim_time_s']:.2f} s in {s['wall_time_s']:.2f} s wall (settling "
               f"{s['settle_wall_time_s']:.2f} s; shaking at {rtf:.2f}x realtime); {s['beads']} beads, "
-              f"{s['steps']} steps of {1e3 * s['dt_s']:g} ms; max overlap {s['max_overlap_ratio']:.3f} bead radii, "
+              f"{s['steps']} steps of {1e3 * s['dt_s']:g} ms"
+              + (f" (each {s['substeps']} substeps: the drive is fast for this dt)" if s["substeps"] > 1 else "")
+              + f"; max overlap {s['max_overlap_ratio']:.3f} bead radii, "
               f"{s['escaped']} escaped" if rtf else f"simulated {s['sim_time_s']:.2f} s")
     lines = [measured, model, timing]
     if s.get("error"):
@@ -395,7 +399,12 @@ def cmd_stress(args) -> int:
     _check_out_dir(args.out)
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers {args.workers}: allowed: an integer >= 1")
-    summary = run_stress(args.out, quick=args.quick, workers=args.workers, progress=not args.quiet)
+    from .scene import load_scene, parse_overrides
+
+    overrides = parse_overrides(args.overrides)
+    load_scene("smoke", overrides)  # refuse a bad --set before any cell runs
+    summary = run_stress(args.out, quick=args.quick, workers=args.workers, progress=not args.quiet,
+                         overrides=overrides)
     print(f"{summary['stable']} of {summary['valid']} valid cells finished cleanly "
           f"({100 * summary['stable_share']:.0f} %); tripped: "
           + ", ".join(f"{k} {v}" for k, v in summary["tripped"].items() if v)

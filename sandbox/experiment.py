@@ -157,6 +157,7 @@ class Experiment:
             "realtime_factor": sim_time / self.shake_wall_time_s if self.shake_wall_time_s > 0 else None,
             "steps": world.step_count,
             "dt_s": world.dt,
+            "substeps": world.substeps,
             "beads": len(world.beads),
             "escaped": self.guards.escaped,
             "max_overlap_ratio": self.guards.max_overlap_ratio,

@@ -172,6 +172,9 @@ class Solver:
                             "hash: pymunk's spatial hash (4-9x faster for many near-equal discs); tree: its default "
                             "bounding-box tree; auto: hash from 64 beads up")
     hash_cell_diameters: float = param(2.0, Check("float", gt=0, le=100), "spatial hash cell size in bead diameters")
+    max_travel_ratio: float = param(0.25, Check("float", ge=0, le=10),
+                                    "substep so that the drive's peak speed moves a disc at most this many bead "
+                                    "radii per physics step (0: never substep); the summary reports the substeps")
 
 
 @dataclass(frozen=True)

@@ -99,10 +99,12 @@ COLUMNS = ["axis", "value", "dt_s", "status", "max_overlap_ratio", "escaped", "m
            "wall_time_s", "beads", "error"]
 
 
-def run_stress(out: Path, quick: bool = False, workers: int | None = None, progress: bool = True) -> dict:
+def run_stress(out: Path, quick: bool = False, workers: int | None = None, progress: bool = True,
+               overrides: dict | None = None) -> dict:
+    """Run every cell (``overrides`` apply to all of them, e.g. to map a setting switched off)."""
     dts = QUICK_DT if quick else DT_VALUES
     axes = QUICK_AXES if quick else AXES
-    cells = [{"axis": axis, "value": value, "dt": dt, "overrides": cell_overrides(axis, value, dt)}
+    cells = [{"axis": axis, "value": value, "dt": dt, "overrides": {**cell_overrides(axis, value, dt), **(overrides or {})}}
              for axis, values in axes.items() for value in values for dt in dts]
     if quick:
         for cell in cells:

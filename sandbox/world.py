@@ -50,18 +50,32 @@ def column_median(x: np.ndarray, values: np.ndarray, width_m: float, bead_radius
     return float(np.median(extreme)) if extreme.size else 0.0
 
 
-def configure_space(solver, bead_radius_m: float, bodies: int) -> tuple[pymunk.Space, str]:
+def substeps_for(solver, drive, bead_radius_m: float) -> int:
+    """Physics steps per scene step: enough that the drive's peak speed moves a disc at most
+    ``solver.max_travel_ratio`` bead radii per step (1 when that is 0 or already so).
+
+    A violent or coarse drive (high Γ, large dt) otherwise lets discs sink deep into each other
+    or tunnel before pymunk, which has no continuous collision, sees the contact.
+    """
+    if solver.max_travel_ratio <= 0:
+        return 1
+    travel = solver.dt_s * drive.peak_velocity() / (solver.max_travel_ratio * bead_radius_m)
+    return max(1, math.ceil(travel - 1e-9))
+
+
+def configure_space(solver, bead_radius_m: float, bodies: int, step_s: float | None = None) -> tuple[pymunk.Space, str]:
     """A pymunk Space with the sandbox's contact settings, scaled to the bead radius.
 
-    Returns the space and the broadphase used. Shared by the world and the benchmarks, so that
-    what is validated is what ships.
+    ``step_s`` is the physics step (``solver.dt_s`` unless substepping). Returns the space and
+    the broadphase used. Shared by the world and the benchmarks, so what is validated is what ships.
     """
+    step_s = solver.dt_s if step_s is None else step_s
     space = pymunk.Space()
     space.iterations = solver.iterations
     space.collision_slop = solver.slop_ratio * bead_radius_m
     # collision_bias is "fraction of overlap left after one second": remove the asked fraction
     # per step, whatever the step.
-    space.collision_bias = (1.0 - solver.overlap_correction) ** (1.0 / solver.dt_s) if solver.overlap_correction < 1 else 0.0
+    space.collision_bias = (1.0 - solver.overlap_correction) ** (1.0 / step_s) if solver.overlap_correction < 1 else 0.0
     space.collision_persistence = solver.collision_persistence
     broadphase = solver.broadphase
     if broadphase == "auto":
@@ -84,6 +98,8 @@ class World:
         self.scene = scene
         self.drive = scene.drive()
         self.dt = scene.solver.dt_s
+        self.substeps = substeps_for(scene.solver, self.drive, scene.beads.radius_m)
+        self.physics_dt = self.dt / self.substeps
         self.step_count = 0  # shaking steps taken; t = step_count * dt
         self.gravity = STANDARD_GRAVITY
         self.frame = scene.solver.frame
@@ -110,7 +126,8 @@ class World:
 
     # ------------------------------------------------------------------ construction
     def _make_space(self) -> pymunk.Space:
-        space, self.broadphase = configure_space(self.scene.solver, self.scene.beads.radius_m, self.scene.beads.count)
+        space, self.broadphase = configure_space(self.scene.solver, self.scene.beads.radius_m, self.scene.beads.count,
+                                                 self.physics_dt)
         space.gravity = (0.0, -self.gravity)
         return space
 
@@ -219,10 +236,10 @@ class World:
     # ------------------------------------------------------------------ settling
     def settle(self) -> None:
         """Drop the bed under plain gravity for settle_s, then measure it and weigh the intruder."""
-        steps = int(round(self.scene.settle_s / self.dt))
+        steps = int(round(self.scene.settle_s / self.physics_dt))
         self.space.gravity = (0.0, -self.gravity)
         for _ in range(steps):
-            self.space.step(self.dt)
+            self.space.step(self.physics_dt)
         positions, velocities = self.bead_state()
         self.settle_max_speed_m_s = float(np.sqrt((velocities**2).sum(axis=1)).max()) if len(velocities) else 0.0
         self.bed_height_m = self.surface_height(positions)
@@ -231,7 +248,7 @@ class World:
         bed_area = self.scene.box.width_m * self.bed_height_m - intruder_area
         self.packing_fraction = bead_area / bed_area
         self.bulk_density_kg_m3 = self.scene.beads.density_kg_m3 * self.packing_fraction
-        self.gas = make_gas(self.scene.gas, self.bulk_density_kg_m3, self.dt)
+        self.gas = make_gas(self.scene.gas, self.bulk_density_kg_m3, self.physics_dt)
         self.set_density_ratio(self.scene.intruder.density_ratio)
         self.step_count = 0
 
@@ -262,43 +279,47 @@ class World:
         return self.step_count * self.dt
 
     def step(self, steps: int = 1) -> None:
-        """Advance ``steps`` fixed steps. The drive is evaluated from the integer step count."""
+        """Advance ``steps`` scene steps (each ``substeps`` physics steps). The drive is evaluated
+        from the integer physics-step count, never from an accumulated time."""
+        first = self.step_count * self.substeps
+        count = steps * self.substeps
         if self.gas.name != "none":
-            self._step_with_gas(steps)
-            return
+            self._physics_steps_with_gas(first, count)
+        else:
+            self._physics_steps(first, count)
+        self.step_count += steps
+
+    def _physics_steps(self, first: int, count: int) -> None:
         space_step = self.space.step
-        dt = self.dt
-        n = self.step_count
+        dt = self.physics_dt
         if self.frame == "container":
             apparent_gravity = self.drive.apparent_gravity_at
             space = self.space
-            for n in range(n, n + steps):
+            for n in range(first, first + count):
                 # midpoint of the step: second-order accurate velocity for a time-varying g
                 space.gravity = (0.0, apparent_gravity((n + 0.5) * dt))
                 space_step(dt)
         else:
             box = self._box_body
             displacement = self.drive.displacement_at
-            y_next = displacement(n * dt)
-            for n in range(n, n + steps):
+            y_next = displacement(first * dt)
+            for n in range(first, first + count):
                 y_now, y_next = y_next, displacement((n + 1) * dt)
                 box.position = (0.0, y_now)
                 box.velocity = (0.0, (y_next - y_now) / dt)
                 space_step(dt)
-        self.step_count += steps
 
-    def _step_with_gas(self, steps: int) -> None:
-        """As :meth:`step`, plus the gas: the bed's acceleration rides on gravity, the intruder gets its correction."""
-        space, dt, gas, intruder = self.space, self.dt, self.gas, self.intruder
+    def _physics_steps_with_gas(self, first: int, count: int) -> None:
+        """As :meth:`_physics_steps`, plus the gas: the bed's acceleration rides on gravity, the intruder gets its correction."""
+        space, dt, gas, intruder = self.space, self.physics_dt, self.gas, self.intruder
         apparent_gravity = self.drive.apparent_gravity_at
         displacement = self.drive.displacement_at
         probe = self._velocity_probe.mean_vertical_velocity if gas.needs_state else None
         factor = self._intruder_gas_factor
         lab = self.frame == "lab"
         box = self._box_body
-        n0 = self.step_count
-        y_next = displacement(n0 * dt) if lab else 0.0
-        for n in range(n0, n0 + steps):
+        y_next = displacement(first * dt) if lab else 0.0
+        for n in range(first, first + count):
             g_eff = apparent_gravity((n + 0.5) * dt)
             if lab:
                 y_now, y_next = y_next, displacement((n + 1) * dt)
@@ -312,7 +333,6 @@ class World:
             space.gravity = (0.0, (-self.gravity if lab else g_eff) + bed_acceleration)
             intruder.force = (0.0, factor * bed_acceleration)
             space.step(dt)
-        self.step_count += steps
 
     # ------------------------------------------------------------------ observation
     def box_offset_m(self, t: float | None = None) -> float:

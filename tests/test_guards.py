@@ -11,10 +11,11 @@ from sandbox.experiment import Experiment
 from sandbox.scene import load_scene
 
 TRIPS = [
-    # thin walls, a coarse step and a violent drive: discs tunnel out of the box
-    ("escaped", {"box.wall_thickness_m": 0.0005, "solver.dt_s": 0.004, "shaking.gamma": 20}, "outside the box"),
-    # a violent drive at a coarse step: contacts sink a whole radius deep
-    ("overlap", {"shaking.gamma": 12, "solver.dt_s": 0.002}, "penetration"),
+    # thin walls, a coarse step, a violent drive and no substepping: discs tunnel out of the box
+    ("escaped", {"box.wall_thickness_m": 0.0005, "solver.dt_s": 0.004, "shaking.gamma": 20,
+                 "solver.max_travel_ratio": 0}, "outside the box"),
+    # a violent drive at a coarse step without substeps: contacts sink a whole radius deep
+    ("overlap", {"shaking.gamma": 12, "solver.dt_s": 0.002, "solver.max_travel_ratio": 0}, "penetration"),
     # thresholds pulled below what the drive gives: the checks themselves must fire
     ("speed", {"guards.max_speed_factor": 0.05}, "relative to the box"),
     ("energy", {"guards.max_energy_factor": 1e-4, "guards.max_speed_factor": 1e6}, "kinetic energy ran away"),
@@ -52,3 +53,14 @@ def test_a_nan_in_the_state_is_caught_at_the_next_strobe():
 def test_the_shipped_settings_trip_nothing_on_the_violent_cells_that_do_trip_at_a_coarse_step():
     summary = Experiment(load_scene("smoke", {"shaking.gamma": 12, "duration_s": 1.0})).run()
     assert summary["status"] == "ok" and summary["max_overlap_ratio"] < 0.3
+
+
+def test_substepping_cures_the_coarse_step_and_says_so(capsys):
+    from sandbox.cli import main
+
+    violent = ["--set", "shaking.gamma=12", "--set", "solver.dt_s=0.002", "--set", "duration_s=1"]
+    assert main(["run", "smoke", "--quiet", "--json", *violent]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["substeps"] == 6 and summary["status"] == "ok" and summary["max_overlap_ratio"] < 0.3
+    assert main(["run", "smoke", "--quiet", *violent]) == 0
+    assert "each 6 substeps" in capsys.readouterr().out
