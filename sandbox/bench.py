@@ -317,7 +317,9 @@ def overhead(quick: bool, out: Path) -> dict:
     from .experiment import Experiment
     from .scene import load_scene
 
-    scene = load_scene("smoke" if quick else "reverse_buoyancy_heavy",
+    # Vacuum, so that a bare loop can replay the forcing exactly (the gas's force depends on the
+    # state; its cost is physics and reported apart as gas_probe_fraction).
+    scene = load_scene("smoke" if quick else "reverse_buoyancy_heavy_vacuum",
                        {"tracker.exit_cycles": 10_000_000, "duration_s": 1e6})
     # Two identical worlds from one seed: the bare loop replays the same apparent gravity, so both
     # integrate bit-for-bit the same physics and only the sandbox's own work differs.
@@ -347,10 +349,14 @@ def overhead(quick: bool, out: Path) -> dict:
         bare_times.append(bare_loop())
     ratio = statistics.median(sandbox_times) / statistics.median(bare_times)
     same = world.intruder.position == bare_world.intruder.position
+    probe = world._velocity_probe.mean_vertical_velocity
+    probe_s = median_time(lambda: [probe() for _ in range(1000)], 3)[0] / 1000
+    bare_step = statistics.median(bare_times) / steps
     return {"scene": scene.name, "beads": len(world.beads), "steps_per_repeat": steps, "repeats": repeats,
             "sandbox_ms_per_step": 1e3 * statistics.median(sandbox_times) / steps,
-            "bare_ms_per_step": 1e3 * statistics.median(bare_times) / steps, "overhead_ratio": ratio,
-            "identical_physics": bool(same), "target": 1.03, "passed": ratio <= 1.03 and bool(same)}
+            "bare_ms_per_step": 1e3 * bare_step, "overhead_ratio": ratio, "identical_physics": bool(same),
+            "gas_probe_us": 1e6 * probe_s, "gas_probe_fraction": probe_s / bare_step,
+            "target": 1.03, "passed": ratio <= 1.03 and bool(same)}
 
 
 # ============================================================================ scaling
@@ -363,7 +369,7 @@ def rss():
     with open('/proc/self/statm') as f:
         return int(f.read().split()[1]) * resource.getpagesize()
 width = max(0.06, (count * 3.1416 * 0.0025**2 / 0.82) ** 0.5)
-over = {'beads.count': count, 'box.width_m': width, 'box.height_m': 3 * width, 'settle_s': 0.3,
+over = {'beads.count': count, 'box.width_m': width, 'box.height_m': 3 * width, 'settle_s': 1.5,
         'intruder.radius_m': 0.0075, 'tracker.margin_m': 0.005}
 scene = load_scene('smoke', over)
 World(load_scene('smoke', {'settle_s': 0.01})).step(10)  # warm-up: lazy imports and caches off the count
@@ -391,11 +397,24 @@ def scaling(quick: bool, out: Path) -> dict:
             samples.append(json.loads(proc.stdout))
         row = {k: statistics.median(s[k] for s in samples) for k in samples[0]}
         rows.append(row)
+    # Memory: resident bytes grow in pages and allocator arenas, so small worlds look cheaper than
+    # they are. The slope of the growth against the disc count is the memory a disc costs; each
+    # size's share is then (growth − the fitted fixed part)/discs.
+    discs = np.array([r["discs"] for r in rows], dtype=float)
+    growth = np.array([r["bytes_per_disc"] * r["discs"] for r in rows])
+    slope, fixed = np.polyfit(discs, growth, 1) if len(rows) > 1 else (growth[0] / discs[0], 0.0)
+    for row, g in zip(rows, growth):
+        row["rss_growth_bytes"] = float(g)
+        row["bytes_per_disc"] = float((g - fixed) / row["discs"])
     per = [r["us_per_disc_step"] for r in rows]
     spread = max(per) / min(per)
+    memory = [r["bytes_per_disc"] for r in rows]
+    memory_spread = max(memory) / min(memory) if min(memory) > 0 else float("inf")
     write_csv(out / "scaling.csv", list(rows[0]), [[r[k] for k in rows[0]] for r in rows])
     _plot_scaling(rows, out / "scaling.png")
-    return {"rows": rows, "us_per_disc_step_max_over_min": spread, "target": 1.5, "passed": spread <= 1.5}
+    return {"rows": rows, "us_per_disc_step_max_over_min": spread, "bytes_per_disc_marginal": float(slope),
+            "fixed_bytes": float(fixed), "bytes_per_disc_max_over_min": memory_spread, "target": 1.5,
+            "passed": spread <= 1.5 and memory_spread <= 1.5}
 
 
 def _plot_scaling(rows, path: Path) -> None:
