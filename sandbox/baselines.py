@@ -67,6 +67,7 @@ def box2d_run(scene: Scene, dt: float = 0.002, substeps: int = 4) -> dict:
     # radius; 240 Hz (an eighth of the substep rate) keeps settled overlaps near 5 % of the radius.
     world = b2.World(gravity=(0.0, -9.81), maximum_linear_speed=100.0, restitution_threshold=0.01,
                      contact_hertz=0.125 * substeps / dt)
+    world.sleeping_enabled = False  # a settled bed would fall asleep and ignore the drive's gravity
     walls = world.create_static_body(position=(0.0, 0.0))
     wall_material = b2.surface_material(friction=box.friction, restitution=box.elasticity)
     w, h, t = box.width_m, box.height_m, box.wall_thickness_m
@@ -150,9 +151,11 @@ def time_to_answer(engine: str, scene: Scene, target_rel_ci95: float, sim_budget
     start = time.perf_counter()
     runs, sim = [], 0.0
     mean, rel = None, math.inf
+    reached_at: dict[str, float] = {}  # wall time when the pooled interval first got within each level
     while sim < sim_budget_s:
         one = run(scene.with_overrides({"seed": scene.seed + len(runs),
                                         "tracker.stop_rel_ci95": target_rel_ci95}))
+        one["wall_time_s"] = time.perf_counter() - start
         runs.append(one)
         sim += one["sim_time_s"]
         v = [r["velocity_mm_s"] for r in runs if r["velocity_mm_s"] is not None]
@@ -164,9 +167,16 @@ def time_to_answer(engine: str, scene: Scene, target_rel_ci95: float, sim_budget
         else:
             continue
         rel = half / abs(mean) if mean else math.inf
+        for level in LEVELS:
+            if rel <= level:
+                reached_at.setdefault(f"{level:g}", one["wall_time_s"])
         if rel <= target_rel_ci95:
             break
     return {"wall_time_s": time.perf_counter() - start, "runs": len(runs), "sim_time_s": sim,
-            "velocity_mm_s": mean,
-            "rel_ci95": rel, "reached_target": rel <= target_rel_ci95, "settings": settings,
-            "per_run": [{k: r[k] for k in ("velocity_mm_s", "ci95_mm_s", "stop_reason", "sim_time_s")} for r in runs]}
+            "velocity_mm_s": mean, "rel_ci95": rel, "reached_target": rel <= target_rel_ci95,
+            "wall_time_to_rel_ci95_s": reached_at, "settings": settings,
+            "per_run": [{k: r[k] for k in ("velocity_mm_s", "ci95_mm_s", "stop_reason", "sim_time_s", "wall_time_s")}
+                        for r in runs]}
+
+
+LEVELS = (1.0, 0.5, 0.25, 0.1)

@@ -113,7 +113,7 @@ class Box:
     width_m: float = param(0.15, POSITIVE, "inner width")
     height_m: float = param(0.30, POSITIVE, "inner height (a lid closes the box)")
     depth_m: float = param(0.005, POSITIVE, "thickness of the disc layer; turns areas into volumes and masses")
-    wall_thickness_m: float = param(0.01, POSITIVE, "wall thickness; thick walls do not let fast discs tunnel")
+    wall_thickness_m: float = param(0.02, POSITIVE, "wall thickness: 8 bead radii, so a disc crushed into a wall at Γ = 20 is pushed back, not through")
     friction: float = param(0.5, NONNEGATIVE, "Coulomb friction of the walls")
     elasticity: float = param(0.5, COEFFICIENT, "restitution of the walls")
 

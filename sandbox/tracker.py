@@ -125,7 +125,9 @@ class IntruderTracker:
             self.stop_reason = "reached_floor"
         elif self.settings.stop_rel_ci95 > 0:
             est = self.estimate()
-            if est is not None and est.ci95_m_s < self.settings.stop_rel_ci95 * abs(est.velocity_m_s):
+            # a motionless intruder (v = 0 to rounding, interval 0) is not a velocity known to a fraction
+            if (est is not None and abs(est.velocity_m_s) > 1e-9
+                    and est.ci95_m_s < self.settings.stop_rel_ci95 * abs(est.velocity_m_s)):
                 self.stop_reason = "precision"
 
     @property
