@@ -1,0 +1,29 @@
+"""The stress map: it runs, writes its CSV and heat map, and it tells the fixes apart."""
+
+import csv
+import struct
+
+from sandbox.cli import main
+
+
+def _rows(path):
+    with open(path, newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_quick_stress_map_with_and_without_substepping(tmp_path, capsys):
+    before, after = tmp_path / "before", tmp_path / "after"
+    assert main(["stress", "--quick", "--quiet", "--out", str(before), "--set", "solver.max_travel_ratio=0"]) == 0
+    assert main(["stress", "--quick", "--quiet", "--out", str(after)]) == 0
+    rows_before, rows_after = _rows(before / "stress.csv"), _rows(after / "stress.csv")
+    assert len(rows_before) == len(rows_after) == 16
+    tripped_before = {(r["axis"], r["value"], r["dt_s"]) for r in rows_before if r["status"] != "ok"}
+    tripped_after = {(r["axis"], r["value"], r["dt_s"]) for r in rows_after if r["status"] != "ok"}
+    # the coarse-step cells of violent drives trip without substeps, and the fix cures them
+    assert ("gamma", "12.0", "0.002") in tripped_before and not tripped_after
+    for row in rows_before:
+        if row["status"] != "ok":
+            assert row["status"] in {"overlap", "escaped", "speed", "energy", "non_finite"} and row["error"]
+    png = (after / "stress.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n" and struct.unpack(">II", png[16:24])[0] > 600
+    assert "16 of 16 valid cells finished cleanly" in capsys.readouterr().out
