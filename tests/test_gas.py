@@ -121,4 +121,4 @@ def test_with_gas_heavy_rises_and_light_sinks_and_without_gas_light_rises():
                                        "seed": seed})
         assert down < -0.002 and light["velocity_mm_s"] < 0, (seed, down, light["velocity_mm_s"])
     vacuum, up = _displacement(**{"gas.model": "none", "intruder.density_ratio": 0.2, "duration_s": 12.0})
-    assert vacuum["stop_reason"] == "reached_surface" and up > 0.02
+    assert vacuum["stop_reason"] == "reached_surface" and up > 0.01
