@@ -335,18 +335,23 @@ def overhead(quick: bool, out: Path) -> dict:
     def bare_loop():
         space, n0 = bare_world.space, bare_world.step_count
         gravities = [(0.0, world.drive.apparent_gravity_at((n + 0.5) * dt)) for n in range(n0, n0 + steps)]
+        step = space.step
         start = time.perf_counter()
         for gravity in gravities:
             space.gravity = gravity
-            space.step(dt)
+            step(dt)
         bare_world.step_count += steps
         return time.perf_counter() - start
 
-    repeats = 3 if quick else 7
+    repeats = 3 if quick else 9
     sandbox_times, bare_times = [], []
-    for _ in range(repeats):  # interleaved, so both see the same machine state
-        sandbox_times.append(median_time(sandbox_loop, 1, warmup=0)[0])
-        bare_times.append(bare_loop())
+    for k in range(repeats):  # interleaved, in alternating order, so both see the same machine state
+        if k % 2:
+            bare_times.append(bare_loop())
+            sandbox_times.append(median_time(sandbox_loop, 1, warmup=0)[0])
+        else:
+            sandbox_times.append(median_time(sandbox_loop, 1, warmup=0)[0])
+            bare_times.append(bare_loop())
     ratio = statistics.median(sandbox_times) / statistics.median(bare_times)
     same = world.intruder.position == bare_world.intruder.position
     probe = world._velocity_probe.mean_vertical_velocity
@@ -368,9 +373,11 @@ count = int(sys.argv[1]); steps = int(sys.argv[2])
 def rss():
     with open('/proc/self/statm') as f:
         return int(f.read().split()[1]) * resource.getpagesize()
-width = max(0.06, (count * 3.1416 * 0.0025**2 / 0.82) ** 0.5)
-over = {'beads.count': count, 'box.width_m': width, 'box.height_m': 3 * width, 'settle_s': 1.5,
-        'intruder.radius_m': 0.0075, 'tracker.margin_m': 0.005}
+# a bed of constant depth (~10 cm) widening with the count: the same physics per disc at every size,
+# so the figure is the engine's scaling, not a deeper bed's
+width = max(0.045, count * 3.1416 * 0.0025**2 * 1.0033 / (0.82 * 0.10))
+over = {'beads.count': count, 'box.width_m': width, 'box.height_m': 0.3, 'settle_s': 1.0,
+        'intruder.radius_m': 0.006, 'tracker.margin_m': 0.005}
 scene = load_scene('smoke', over)
 World(load_scene('smoke', {'settle_s': 0.01})).step(10)  # warm-up: lazy imports and caches off the count
 before = rss()
