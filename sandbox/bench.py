@@ -366,13 +366,24 @@ def overhead(quick: bool, out: Path) -> dict:
 
 # ============================================================================ scaling
 _SCALING_PROBE = r"""
-import json, sys, time, resource
+import ctypes, json, os, sys, time, tracemalloc
+os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})  # one core, no migrations: the timing is the engine's
 from sandbox.scene import load_scene
 from sandbox.world import World
 count = int(sys.argv[1]); steps = int(sys.argv[2])
-def rss():
-    with open('/proc/self/statm') as f:
-        return int(f.read().split()[1]) * resource.getpagesize()
+
+class MallInfo2(ctypes.Structure):
+    _fields_ = [(name, ctypes.c_size_t) for name in
+                ('arena', 'ordblks', 'smblks', 'hblks', 'hblkhd', 'usmblks', 'fsmblks', 'uordblks', 'fordblks',
+                 'keepcost')]
+
+libc = ctypes.CDLL(None)
+libc.mallinfo2.restype = MallInfo2
+
+def c_heap():  # bytes malloc has handed out (pymunk's bodies, shapes, contacts and index live here)
+    info = libc.mallinfo2()
+    return info.uordblks + info.hblkhd
+
 # a bed of constant depth (~10 cm) widening with the count: the same physics per disc at every size,
 # so the figure is the engine's scaling, not a deeper bed's
 width = max(0.045, count * 3.1416 * 0.0025**2 * 1.0033 / (0.82 * 0.10))
@@ -380,13 +391,17 @@ over = {'beads.count': count, 'box.width_m': width, 'box.height_m': 0.3, 'settle
         'intruder.radius_m': 0.006, 'tracker.margin_m': 0.005}
 scene = load_scene('smoke', over)
 World(load_scene('smoke', {'settle_s': 0.01})).step(10)  # warm-up: lazy imports and caches off the count
-before = rss()
+tracemalloc.start()
+heap0 = c_heap()
 world = World(scene)
-after = rss()
-world.step(200)
+world.step(200)  # contacts and the index are allocated once the bed has settled and shakes
+python_bytes = tracemalloc.get_traced_memory()[0]
+tracemalloc.stop()
+heap1 = c_heap()
 start = time.perf_counter(); world.step(steps); wall = time.perf_counter() - start
 print(json.dumps({'discs': count + 1, 'us_per_disc_step': 1e6 * wall / steps / (count + 1),
-                  'ms_per_step': 1e3 * wall / steps, 'bytes_per_disc': (after - before) / (count + 1)}))
+                  'ms_per_step': 1e3 * wall / steps, 'bytes_per_disc': (python_bytes + heap1 - heap0) / (count + 1),
+                  'python_bytes_per_disc': python_bytes / (count + 1), 'c_bytes_per_disc': (heap1 - heap0) / (count + 1)}))
 """
 
 
@@ -398,21 +413,23 @@ def scaling(quick: bool, out: Path) -> dict:
     for count in counts:
         steps = 300 if quick else max(500, int(2e6 / count))
         samples = []
-        for _ in range(1 if quick else 3):  # a fresh process each time: memory measured from a clean heap
+        for _ in range(1 if quick else 5):  # a fresh process each time: memory measured from a clean heap
             proc = subprocess.run([sys.executable, "-c", _SCALING_PROBE, str(count), str(steps)],
                                   capture_output=True, text=True, check=True)
             samples.append(json.loads(proc.stdout))
         row = {k: statistics.median(s[k] for s in samples) for k in samples[0]}
         rows.append(row)
-    # Memory: resident bytes grow in pages and allocator arenas, so small worlds look cheaper than
-    # they are. The slope of the growth against the disc count is the memory a disc costs; each
-    # size's share is then (growth − the fitted fixed part)/discs.
+    # Memory: allocations counted exactly (tracemalloc for Python objects, malloc's own count for
+    # pymunk's C structures), not resident pages, which grow in steps and reuse freed memory. A
+    # world also has a part that does not grow with the discs (walls hashed into cells, the hash
+    # table's minimum size): the straight-line fit over the sizes separates it, and "per disc" is
+    # what is left divided by the discs.
     discs = np.array([r["discs"] for r in rows], dtype=float)
-    growth = np.array([r["bytes_per_disc"] * r["discs"] for r in rows])
-    slope, fixed = np.polyfit(discs, growth, 1) if len(rows) > 1 else (growth[0] / discs[0], 0.0)
-    for row, g in zip(rows, growth):
-        row["rss_growth_bytes"] = float(g)
-        row["bytes_per_disc"] = float((g - fixed) / row["discs"])
+    total = np.array([r["bytes_per_disc"] * r["discs"] for r in rows])
+    slope, fixed = np.polyfit(discs, total, 1)
+    for row, t in zip(rows, total):
+        row["allocated_bytes"] = float(t)
+        row["bytes_per_disc"] = float((t - fixed) / row["discs"])
     per = [r["us_per_disc_step"] for r in rows]
     spread = max(per) / min(per)
     memory = [r["bytes_per_disc"] for r in rows]
@@ -434,7 +451,9 @@ def _plot_scaling(rows, path: Path) -> None:
     n = [r["discs"] for r in rows]
     a.plot(n, [r["us_per_disc_step"] for r in rows], "o-")
     a.set_xscale("log"), a.set_xlabel("discs"), a.set_ylabel("µs per disc-step"), a.set_ylim(bottom=0)
-    b.plot(n, [r["bytes_per_disc"] / 1024 for r in rows], "o-")
+    b.plot(n, [r["bytes_per_disc"] / 1024 for r in rows], "o-", label="all")
+    b.plot(n, [r["c_bytes_per_disc"] / 1024 for r in rows], "s--", label="pymunk (C)")
+    b.legend(fontsize=8)
     b.set_xscale("log"), b.set_xlabel("discs"), b.set_ylabel("KiB per disc"), b.set_ylim(bottom=0)
     fig.suptitle("Scaling (spatial hash, 0.5 ms steps)")
     fig.tight_layout()
