@@ -167,6 +167,7 @@ def time_to_answer(engine: str, scene: Scene, target_rel_ci95: float, sim_budget
         else:
             continue
         rel = half / abs(mean) if mean else math.inf
+        one["pooled_velocity_mm_s"], one["pooled_rel_ci95"] = mean, rel
         for level in LEVELS:
             if rel <= level:
                 reached_at.setdefault(f"{level:g}", one["wall_time_s"])
@@ -175,7 +176,8 @@ def time_to_answer(engine: str, scene: Scene, target_rel_ci95: float, sim_budget
     return {"wall_time_s": time.perf_counter() - start, "runs": len(runs), "sim_time_s": sim,
             "velocity_mm_s": mean, "rel_ci95": rel, "reached_target": rel <= target_rel_ci95,
             "wall_time_to_rel_ci95_s": reached_at, "settings": settings,
-            "per_run": [{k: r[k] for k in ("velocity_mm_s", "ci95_mm_s", "stop_reason", "sim_time_s", "wall_time_s")}
+            "per_run": [{k: r.get(k) for k in ("velocity_mm_s", "ci95_mm_s", "stop_reason", "sim_time_s", "wall_time_s",
+                                               "pooled_velocity_mm_s", "pooled_rel_ci95")}
                         for r in runs]}
 
 

@@ -27,6 +27,7 @@ import statistics
 import subprocess
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Callable
 
@@ -463,8 +464,6 @@ def _plot_scaling(rows, path: Path) -> None:
 
 # ============================================================================ pareto
 def _velocity_runs(scene_name: str, overrides: dict, seeds: list[int], workers: int) -> list[dict]:
-    from concurrent.futures import ProcessPoolExecutor
-
     from .scene import resolve_scene_path
     from .sweep import run_task
 
@@ -578,26 +577,65 @@ def time_to_answer(quick: bool, out: Path) -> dict:
 
     name = "smoke" if quick else "reverse_buoyancy_heavy"
     target = 0.5 if quick else 0.1
-    budget = 3.0 if quick else 300.0
+    # The heavy velocity varies ±40 % from seed to seed (the bed's packing decides how freely the
+    # intruder climbs), so ±10 % takes some 60 runs: ~600 simulated seconds. The budget leaves room.
+    budget = 3.0 if quick else 1500.0
     scene = load_scene(name, {"duration_s": 2.0} if quick else {})
-    results = {engine: engine_time_to_answer(engine, scene, target, budget) for engine in ENGINES}
+    # Each engine is single-threaded: run them side by side, one per core, never more than the cores.
+    workers = max(1, min(len(ENGINES), os.cpu_count() or 1))
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        futures = {engine: pool.submit(engine_time_to_answer, engine, scene, target, budget) for engine in ENGINES}
+        results = {engine: future.result() for engine, future in futures.items()}
     base = results["sandbox"]["wall_time_s"]
     for result in results.values():
         if "wall_time_s" in result:
             result["wall_time_over_sandbox"] = result["wall_time_s"] / base
+            reached = result["wall_time_to_rel_ci95_s"]
+            base_reached = results["sandbox"]["wall_time_to_rel_ci95_s"]
+            result["wall_time_to_rel_ci95_over_sandbox"] = {
+                level: reached[level] / base_reached[level] for level in reached if level in base_reached}
+    _plot_time_to_answer(results, target, out / "time-to-answer.png")
     return {"scene": name, "target_rel_ci95": target, "sim_budget_s": budget, **results,
+            "engines_in_parallel": workers,
             "rule": "seeds in turn, each run stopping at surface, floor, the target or its duration, until the "
                     "velocity (one run's own CI, then the Student-t CI of the seed mean) is within the target"}
+
+
+def _plot_time_to_answer(results: dict, target: float, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    for engine, result in results.items():
+        runs = result.get("per_run") or []
+        points = [(r["wall_time_s"], r["pooled_rel_ci95"], r["pooled_velocity_mm_s"]) for r in runs
+                  if r.get("pooled_rel_ci95") is not None and math.isfinite(r["pooled_rel_ci95"])]
+        if not points:
+            continue
+        wall, rel, velocity = zip(*points)
+        a.step(wall, rel, where="post", label=engine.replace("_", " "))
+        b.plot(wall, velocity, label=engine.replace("_", " "))
+    a.axhline(target, color="k", ls="--", lw=1, label=f"target ±{100 * target:g} %")
+    a.set_yscale("log"), a.set_xlabel("wall time (s)"), a.set_ylabel("95 % CI / |mean velocity|")
+    a.set_title("precision of the seed mean"), a.legend(fontsize=8), a.grid(alpha=0.3)
+    b.set_xlabel("wall time (s)"), b.set_ylabel("mean velocity over seeds (mm/s)")
+    b.set_title("the answer each engine converges to"), b.legend(fontsize=8), b.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
 
 
 # ============================================================================ render
 @case("render")
 def render_cost(quick: bool, out: Path) -> dict:
     """Frame draw time with 800+ discs at 1280x720, and an MP4 export against the same run headless."""
+    from .render import Renderer  # first: it quiets pygame's banner, which would land in --json output
+
     import pygame
 
     from .experiment import Experiment
-    from .render import Renderer
     from .scene import load_scene
     from .video import render_video
 

@@ -381,7 +381,10 @@ def bench_headline(name: str, r: dict) -> str:
                 ratio = f", x{v['wall_time_over_sandbox']:.2f}" if "wall_time_over_sandbox" in v else ""
                 reached = "reached" if v["reached_target"] else "NOT reached"
                 velocity = f"{v['velocity_mm_s']:+.2f} mm/s" if v["velocity_mm_s"] is not None else "no velocity"
-                parts.append(f"{key}: {v['wall_time_s']:.1f} s, {v['runs']} runs, {velocity}, {reached}{ratio}")
+                levels = ", ".join(f"±{100 * float(level):g} % at {t:.0f} s"
+                                   for level, t in v["wall_time_to_rel_ci95_s"].items())
+                parts.append(f"{key}: {v['wall_time_s']:.1f} s, {v['runs']} runs, {velocity}, {reached}{ratio} "
+                             f"({levels})")
         return "; ".join(parts)
     if name == "render":
         return (f"{r['discs']} discs at 1280x720: {r['draw_ms_median']:.2f} ms per frame (median; target "
