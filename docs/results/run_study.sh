@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The reverse-buoyancy study: every figure in docs/results comes from these commands.
-# Each sweep resumes where it stopped if interrupted. About 25 minutes on 2 cores.
+# Each sweep resumes where it stopped if interrupted. About 21 minutes on 2 cores (42 min of runs).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 RATIOS=0.2,0.35,0.5,0.8,2,3,5
