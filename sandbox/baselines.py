@@ -28,13 +28,17 @@ from .tracker import IntruderTracker
 from .world import World, column_median
 
 
-def sandbox_run(scene: Scene) -> dict:
-    from .experiment import Experiment
-
-    summary = Experiment(scene).run()
+def _run_fields(summary: dict) -> dict:
+    """What time_to_answer keeps of one run's summary."""
     return {"velocity_mm_s": summary["velocity_mm_s"], "ci95_mm_s": summary["velocity_ci95_mm_s"],
             "stop_reason": summary["stop_reason"], "sim_time_s": summary["sim_time_s"],
             "max_overlap_ratio": summary["max_overlap_ratio"], "packing_fraction": summary["packing_fraction"]}
+
+
+def sandbox_run(scene: Scene) -> dict:
+    from .experiment import Experiment
+
+    return _run_fields(Experiment(scene).run())
 
 
 def first_attempt_pymunk_run(scene: Scene) -> dict:
@@ -47,10 +51,7 @@ def first_attempt_pymunk_run(scene: Scene) -> dict:
     world.space.collision_slop = 0.1  # pymunk's default, meant for pixels
     world.space.collision_bias = (1 - 0.1) ** 60
     world.settle()
-    summary = Experiment(naive, world=world).run()
-    return {"velocity_mm_s": summary["velocity_mm_s"], "ci95_mm_s": summary["velocity_ci95_mm_s"],
-            "stop_reason": summary["stop_reason"], "sim_time_s": summary["sim_time_s"],
-            "max_overlap_ratio": summary["max_overlap_ratio"], "packing_fraction": summary["packing_fraction"]}
+    return _run_fields(Experiment(naive, world=world).run())
 
 
 def box2d_run(scene: Scene, dt: float = 0.002, substeps: int = 4) -> dict:

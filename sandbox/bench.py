@@ -387,6 +387,7 @@ def c_heap():  # bytes malloc has handed out (pymunk's bodies, shapes, contacts 
 
 # a bed of constant depth (~10 cm) widening with the count: the same physics per disc at every size,
 # so the figure is the engine's scaling, not a deeper bed's
+# (1.0033 = the mean of (r/r0)² for radii spread ±10 %; 0.82 the settled packing fraction)
 width = max(0.045, count * 3.1416 * 0.0025**2 * 1.0033 / (0.82 * 0.10))
 over = {'beads.count': count, 'box.width_m': width, 'box.height_m': 0.3, 'settle_s': 1.0,
         'intruder.radius_m': 0.006, 'tracker.margin_m': 0.005}
@@ -586,12 +587,11 @@ def time_to_answer(quick: bool, out: Path) -> dict:
     with ProcessPoolExecutor(max_workers=workers) as pool:
         futures = {engine: pool.submit(engine_time_to_answer, engine, scene, target, budget) for engine in ENGINES}
         results = {engine: future.result() for engine, future in futures.items()}
-    base = results["sandbox"]["wall_time_s"]
+    base, base_reached = results["sandbox"]["wall_time_s"], results["sandbox"]["wall_time_to_rel_ci95_s"]
     for result in results.values():
         if "wall_time_s" in result:
             result["wall_time_over_sandbox"] = result["wall_time_s"] / base
             reached = result["wall_time_to_rel_ci95_s"]
-            base_reached = results["sandbox"]["wall_time_to_rel_ci95_s"]
             result["wall_time_to_rel_ci95_over_sandbox"] = {
                 level: reached[level] / base_reached[level] for level in reached if level in base_reached}
     _plot_time_to_answer(results, target, out / "time-to-answer.png")

@@ -44,11 +44,16 @@ def comparison_plot(rows: list[dict], fit: dict, path: Path, trajectories_dir: P
     varied = {key for group in groups for key in group["vary"]}
     if len({float(r["density_ratio"]) for r in rows}) == 1 and len(varied) == 1:
         _against_varied_field(ax, rows, groups, varied.pop())
-        _trajectory_panel(ax_traj, rows, trajectories_dir)
-        fig.tight_layout()
-        fig.savefig(path, dpi=_DPI)
-        plt.close(fig)
-        return
+    else:
+        _against_density_ratio(ax, rows, groups, title)
+    _trajectory_panel(ax_traj, rows, trajectories_dir)
+    fig.tight_layout()
+    fig.savefig(path, dpi=_DPI)
+    plt.close(fig)
+
+
+def _against_density_ratio(ax, rows: list[dict], groups: list[dict], title: str | None) -> None:
+    """Per group: each run, the mean per ratio with its CI, the fitted line, the model at the fitted F; the paper's line."""
     all_ratios = [float(r["density_ratio"]) for r in rows] or [0.2, 5.0]
     x_line = np.linspace(0, max(all_ratios) * 1.05, 50)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
@@ -78,11 +83,6 @@ def comparison_plot(rows: list[dict], fit: dict, path: Path, trajectories_dir: P
     ax.set_title(title or "Intruder velocity against density ratio")
     ax.legend(fontsize=7.5, loc="upper left")
     ax.grid(alpha=0.25)
-
-    _trajectory_panel(ax_traj, rows, trajectories_dir)
-    fig.tight_layout()
-    fig.savefig(path, dpi=_DPI)
-    plt.close(fig)
 
 
 def _against_varied_field(ax, rows: list[dict], groups: list[dict], field: str) -> None:
