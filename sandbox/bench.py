@@ -327,7 +327,7 @@ def overhead(quick: bool, out: Path) -> dict:
     experiment = Experiment(scene)
     bare_world = Experiment(scene).world
     world = experiment.world
-    steps = 600 if quick else 4000
+    steps = 2000 if quick else 4000  # quick: still ~0.1 s a repeat, so timer noise stays small
     dt = world.dt
 
     def sandbox_loop():
@@ -344,7 +344,7 @@ def overhead(quick: bool, out: Path) -> dict:
         bare_world.step_count += steps
         return time.perf_counter() - start
 
-    repeats = 3 if quick else 9
+    repeats = 5 if quick else 9
     sandbox_times, bare_times = [], []
     for k in range(repeats):  # interleaved, in alternating order, so both see the same machine state
         if k % 2:
