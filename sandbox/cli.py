@@ -176,10 +176,14 @@ def cmd_run(args) -> int:
 
 
 def human_summary(s: dict) -> str:
-    verb = {"rise": "RISES", "sink": "SINKS", "still": "shows no significant motion"}[s["direction"]]
+    verb = {"rise": "RISES", "sink": "SINKS", "still": "shows no significant motion",
+            "unknown": "moved in an unknown direction"}[s["direction"]]
     if s["velocity_mm_s"] is None:
         measured = (f"{s['scene']} (seed {s['seed']}): too few samples inside the bed for a velocity "
                     f"({s['samples_used']}; stopped: {s['stop_reason']})")
+        if s["direction"] != "unknown" and s["transit_velocity_mm_s"] is not None:
+            measured += (f"; the intruder {verb}: {s['transit_velocity_mm_s']:+.1f} mm/s from first to last "
+                         f"strobe (start deeper or shake more gently for a fitted velocity)")
     else:
         measured = (f"{s['scene']} (seed {s['seed']}): the intruder {verb}: v = {s['velocity_mm_s']:+.2f} "
                     f"± {s['velocity_ci95_mm_s']:.2f} mm/s (95 % CI, {s['samples_used']} strobe samples; "

@@ -149,6 +149,12 @@ class IntruderTracker:
             return None
         return fit_velocity(t, y)
 
+    def transit_velocity(self) -> float | None:
+        """(last − first strobe height)/(time between them) in m/s: the whole run's mean, in or out of the bed."""
+        if len(self.times) < 2:
+            return None
+        return (self.y[-1] - self.y[0]) / (self.times[-1] - self.times[0])
+
     COLUMNS = ["cycle", "time_s", "intruder_x_m", "intruder_y_m", "surface_y_m", "base_y_m", "in_window"]
 
     def rows(self) -> list[tuple]:
@@ -156,10 +162,15 @@ class IntruderTracker:
         return list(zip(self.cycles, self.times, self.x, self.y, self.surface, self.base, map(int, self.in_window)))
 
 
-def direction(estimate: VelocityEstimate | None) -> str:
-    """rise or sink when the 95 % interval excludes zero, else still."""
+def direction(estimate: VelocityEstimate | None, stop_reason: str | None = None) -> str:
+    """rise or sink when the 95 % interval excludes zero, else still.
+
+    Without a velocity (too few in-bed samples: an intruder can cross the bed in a few cycles at
+    a strong drive) reaching the surface or the floor still answers the question; otherwise the
+    direction is unknown, not still.
+    """
     if estimate is None:
-        return "still"
+        return {"reached_surface": "rise", "reached_floor": "sink"}.get(stop_reason, "unknown")
     if estimate.velocity_m_s - estimate.ci95_m_s > 0:
         return "rise"
     if estimate.velocity_m_s + estimate.ci95_m_s < 0:

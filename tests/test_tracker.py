@@ -54,6 +54,19 @@ def test_tracker_stops_once_the_intruder_sits_at_the_surface():
     assert direction(est) == "rise"
 
 
+def test_an_intruder_that_crosses_the_bed_in_a_few_cycles_has_a_direction_without_a_fit():
+    # a strong drive: from the middle to the surface in three strobes, too few for a velocity
+    tracker = IntruderTracker(Tracker(min_samples=6, exit_cycles=2, margin_m=0.005), intruder_radius_m=0.01)
+    for k, y in enumerate([0.04, 0.06, 0.08, 0.095, 0.096]):
+        tracker.add(k, 0.1 * k, 0.05, y, 0.10, 0.0)
+        if tracker.done:
+            break
+    assert tracker.stop_reason == "reached_surface" and tracker.estimate() is None
+    assert direction(None, tracker.stop_reason) == "rise"
+    assert tracker.transit_velocity() == pytest.approx((0.096 - 0.04) / 0.4)
+    assert direction(None, "reached_floor") == "sink" and direction(None, "duration") == "unknown"
+
+
 def test_tracker_can_stop_on_precision():
     tracker = IntruderTracker(Tracker(stop_rel_ci95=0.1, min_samples=6), intruder_radius_m=0.01)
     rng = np.random.default_rng(0)
