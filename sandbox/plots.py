@@ -64,6 +64,7 @@ def _against_density_ratio(ax, rows: list[dict], groups: list[dict], title: str 
         xs = [float(r["density_ratio"]) for r in members if _float(r["velocity_mm_s"]) is not None]
         ys = [_float(r["velocity_mm_s"]) for r in members if _float(r["velocity_mm_s"]) is not None]
         ax.scatter(xs, ys, s=10, color=colour, alpha=0.35, linewidths=0)
+        _mark_runs_too_fast_to_fit(ax, members, colour)
         means = [m for m in group["per_ratio"] if "mean_velocity_mm_s" in m]
         ax.errorbar([m["density_ratio"] for m in means], [m["mean_velocity_mm_s"] for m in means],
                     yerr=[m.get("ci95_mm_s") or 0 for m in means], fmt="o", color=colour, capsize=4,
@@ -83,6 +84,18 @@ def _against_density_ratio(ax, rows: list[dict], groups: list[dict], title: str 
     ax.set_title(title or "Intruder velocity against density ratio")
     ax.legend(fontsize=7.5, loc="upper left")
     ax.grid(alpha=0.25)
+
+
+def _mark_runs_too_fast_to_fit(ax, members: list[dict], colour) -> None:
+    """Runs that crossed the bed before a velocity could be fitted still have a direction: a triangle at the edge."""
+    edge = ax.get_xaxis_transform()  # x in data, y as a fraction of the axes
+    for direction, marker, y in (("rise", "^", 0.97), ("sink", "v", 0.03)):
+        xs = [float(r["density_ratio"]) for r in members
+              if _float(r["velocity_mm_s"]) is None and r.get("direction") == direction]
+        if xs:
+            where = "surface" if direction == "rise" else "floor"
+            ax.scatter(xs, [y] * len(xs), marker=marker, s=40, color=colour, transform=edge, clip_on=False,
+                       label=f"reached the {where} too fast for a fit ({len(xs)} runs)")
 
 
 def _against_varied_field(ax, rows: list[dict], groups: list[dict], field: str) -> None:

@@ -150,6 +150,27 @@ def test_comparison_png_is_a_valid_png_of_the_expected_size(tmp_path):
     assert len(list((out / "trajectories").glob("*.csv"))) == 2
 
 
+def test_runs_too_fast_for_a_fit_are_marked_on_the_plot_not_dropped():
+    import matplotlib.pyplot as plt
+
+    from sandbox.plots import _against_density_ratio
+
+    def row(ratio, seed, velocity, direction):
+        return {"task_id": f"{ratio}-{seed}", "density_ratio": str(ratio), "seed": str(seed), "group": "{}",
+                "status": "ok", "velocity_mm_s": velocity, "velocity_se_mm_s": "", "velocity_ci95_mm_s": "1",
+                "direction": direction, "model_velocity_mm_s": "0", "gamma": "10"}
+
+    rows = [row(0.2, s, "-1.0", "sink") for s in range(2)] + [row(2, s, "30", "rise") for s in range(2)]
+    rows += [row(5, s, "", "rise") for s in range(3)]  # crossed the bed in a few cycles
+    fit = aggregate(rows, 10.0)
+    fig, ax = plt.subplots()
+    _against_density_ratio(ax, rows, fit["groups"], None)
+    labels = [text.get_text() for text in ax.get_legend().get_texts()]
+    plt.close(fig)
+    assert "reached the surface too fast for a fit (3 runs)" in labels
+    assert not any("floor" in label for label in labels)
+
+
 def test_bad_sweep_options_exit_2_and_write_nothing(tmp_path, capsys):
     out = tmp_path / "never"
     for extra in (["--ratios", "0.5,-1"], ["--ratios", "0.5,,2"], ["--ratios", "1", "--vary", "shaking.gamma"],
