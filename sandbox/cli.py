@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -109,10 +110,16 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     try:
         args = build_parser().parse_args(argv)
-        return COMMANDS[args.command](args)
+        status = COMMANDS[args.command](args)
+        sys.stdout.flush()  # a closed pipe shows here, not as a message at interpreter exit
+        return status
     except InputError as exc:
         print(f"sandbox: error: {exc}", file=sys.stderr)
         return EXIT_INPUT
+    except BrokenPipeError:
+        # the reader left (`sandbox list | head -1`): stop quietly, as command-line tools do
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141  # 128 + SIGPIPE, what a shell reports for a tool killed by the pipe
     except KeyboardInterrupt:
         print("sandbox: interrupted", file=sys.stderr)
         return 130
@@ -176,12 +183,11 @@ def cmd_run(args) -> int:
 
 
 def human_summary(s: dict) -> str:
-    verb = {"rise": "RISES", "sink": "SINKS", "still": "shows no significant motion",
-            "unknown": "moved in an unknown direction"}[s["direction"]]
+    verb = {"rise": "RISES", "sink": "SINKS", "still": "shows no significant motion"}[s["direction"]]
     if s["velocity_mm_s"] is None:
         measured = (f"{s['scene']} (seed {s['seed']}): too few samples inside the bed for a velocity "
                     f"({s['samples_used']}; stopped: {s['stop_reason']})")
-        if s["direction"] != "unknown" and s["transit_velocity_mm_s"] is not None:
+        if s["direction"] != "still" and s["transit_velocity_mm_s"] is not None:
             measured += (f"; the intruder {verb}: {s['transit_velocity_mm_s']:+.1f} mm/s from first to last "
                          f"strobe (start deeper or shake more gently for a fitted velocity)")
     else:

@@ -166,11 +166,11 @@ def direction(estimate: VelocityEstimate | None, stop_reason: str | None = None)
     """rise or sink when the 95 % interval excludes zero, else still.
 
     Without a velocity (too few in-bed samples: an intruder can cross the bed in a few cycles at
-    a strong drive) reaching the surface or the floor still answers the question; otherwise the
-    direction is unknown, not still.
+    a strong drive) reaching the surface or the floor still answers the question. Otherwise it is
+    still: the interface has three values, and a null velocity says there was nothing to fit.
     """
     if estimate is None:
-        return {"reached_surface": "rise", "reached_floor": "sink"}.get(stop_reason, "unknown")
+        return {"reached_surface": "rise", "reached_floor": "sink"}.get(stop_reason, "still")
     if estimate.velocity_m_s - estimate.ci95_m_s > 0:
         return "rise"
     if estimate.velocity_m_s + estimate.ci95_m_s < 0:

@@ -127,6 +127,12 @@ def test_unknown_scene_name_lists_the_scenes(capsys):
     assert code == 2 and "unknown scene" in stderr and "reverse_buoyancy_heavy" in stderr and "smoke" in stderr
 
 
+def test_a_reader_that_leaves_early_gets_no_traceback():
+    # `sandbox list | true`: the pipe is closed before sandbox has imported, so its write fails
+    proc = subprocess.run(f"'{sys.executable}' -m sandbox list | true", shell=True, capture_output=True, text=True)
+    assert "Traceback" not in proc.stderr and proc.stderr.strip() == "", proc.stderr
+
+
 def test_unreadable_and_non_toml_files(tmp_path, capsys):
     broken = write_scene(tmp_path, "this is [ not toml\n", "broken.toml")
     code, _, stderr = _run_cli(["run", str(broken)], capsys)

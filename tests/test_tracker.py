@@ -64,7 +64,7 @@ def test_an_intruder_that_crosses_the_bed_in_a_few_cycles_has_a_direction_withou
     assert tracker.stop_reason == "reached_surface" and tracker.estimate() is None
     assert direction(None, tracker.stop_reason) == "rise"
     assert tracker.transit_velocity() == pytest.approx((0.096 - 0.04) / 0.4)
-    assert direction(None, "reached_floor") == "sink" and direction(None, "duration") == "unknown"
+    assert direction(None, "reached_floor") == "sink" and direction(None, "duration") == "still"
 
 
 def test_tracker_can_stop_on_precision():
