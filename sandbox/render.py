@@ -56,6 +56,10 @@ def _disc_sprite(radius_px: float, colour) -> pygame.Surface:
     return pygame.transform.smoothscale(big, (size, size)).premul_alpha()
 
 
+_ENDED = {"reached_surface": "  (at the surface: done)", "reached_floor": "  (at the floor: done)",
+          "precision": "  (precise enough: done)", "duration": "  (done)"}
+
+
 class Renderer:
     """Paints one experiment into a ``size`` rectangle. ``view`` is ``lab`` or ``container``."""
 
@@ -220,7 +224,9 @@ class Renderer:
             self._estimate = exp.tracker.estimate()
         estimate = self._estimate
         measured = (f"v = {1e3 * estimate.velocity_m_s:+.1f} ± {1e3 * estimate.ci95_m_s:.1f} mm/s"
-                    if estimate else "v = (measuring)")
+                    if estimate else ("v = (too few samples to fit)" if exp.done else "v = (measuring)"))
+        # a finished side stops moving: say why, so a frozen panel does not look like a hang
+        measured += _ENDED.get(exp.stop_reason, "")
         model = exp.model_prediction().velocity_mm_s
         return [
             f"{self.label}    t = {world.time_s:6.2f} s    phase {phase:5.0f}°",
