@@ -41,6 +41,14 @@ def test_a_headless_frame_shows_the_intruder_where_it_is_and_band_colours_on_bea
     assert _pixel(surface, floor_x, wall_row) == (160, 165, 175)
 
 
+def test_the_hud_says_when_a_side_has_its_answer():
+    experiment = Experiment(load_scene("smoke", {"duration_s": 0.2}))
+    renderer = Renderer(experiment, (640, 480))
+    assert "measuring" in renderer.hud_lines()[2] and "done" not in renderer.hud_lines()[2]
+    experiment.run()
+    assert experiment.stop_reason == "duration" and "(done)" in renderer.hud_lines()[2]
+
+
 def test_the_bands_follow_the_starting_height():
     experiment = Experiment(load_scene("smoke"))
     renderer = Renderer(experiment, (320, 240))
