@@ -615,13 +615,16 @@ def _plot_time_to_answer(results: dict, target: float, path: Path) -> None:
         if not points:
             continue
         wall, rel, velocity = zip(*points)
-        a.step(wall, rel, where="post", label=engine.replace("_", " "))
-        b.plot(wall, velocity, label=engine.replace("_", " "))
+        line, = a.step(wall, rel, where="post", label=engine.replace("_", " "))
+        b.plot(wall, velocity, color=line.get_color(), label=engine.replace("_", " "))
+        # where it ended, with its 95 % interval: do the engines' answers overlap?
+        b.errorbar([wall[-1]], [velocity[-1]], yerr=[rel[-1] * abs(velocity[-1])], fmt="o", capsize=4,
+                   color=line.get_color())
     a.axhline(target, color="k", ls="--", lw=1, label=f"target ±{100 * target:g} %")
     a.set_yscale("log"), a.set_xlabel("wall time (s)"), a.set_ylabel("95 % CI / |mean velocity|")
     a.set_title("precision of the seed mean"), a.legend(fontsize=8), a.grid(alpha=0.3)
     b.set_xlabel("wall time (s)"), b.set_ylabel("mean velocity over seeds (mm/s)")
-    b.set_title("the answer each engine converges to"), b.legend(fontsize=8), b.grid(alpha=0.3)
+    b.set_title("the answer each engine converges to (end: ±95 % CI)"), b.legend(fontsize=8), b.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
