@@ -24,6 +24,15 @@ from .tracker import IntruderTracker, direction
 from .world import World
 
 
+GAS_FIELDS = ("gas_grid", "gas_cell_m", "gas_permeability_m2", "gas_max_pressure_pa", "gas_max_pressure_over_ambient")
+
+
+def gas_summary(gas) -> dict:
+    """The resolved gas field's figures (grid, permeability, peak pressure); None for the other models."""
+    figures = gas.summary() if hasattr(gas, "summary") else {}
+    return {key: figures.get(key) for key in GAS_FIELDS}
+
+
 class Experiment:
     """Shakes a scene's world and measures the intruder until the answer is known."""
 
@@ -169,6 +178,7 @@ class Experiment:
             "intruder_start_height_m": self.tracker.y[0] if self.tracker.y else None,
             "intruder_end_height_m": self.tracker.y[-1] if self.tracker.y else None,
             "trajectory_sha256": self.trajectory_sha256(),
+            **gas_summary(world.gas),
             "sandbox_version": __version__,
         }
         if self.error is not None:

@@ -221,15 +221,23 @@ class Model:
 class Gas:
     """Interstitial gas in the bed's pores (see sandbox/gas.py for the equations)."""
 
-    model: str = param("none", Check("str", choices=("none", "held", "darcy")),
+    model: str = param("none", Check("str", choices=("none", "held", "darcy", "field")),
                        "none: vacuum; held: low-permeability limit (the gas holds the bed while g_eff > 0); "
-                       "darcy: finite permeability, Darcy flow as the bed moves against the base")
+                       "darcy: finite permeability, Darcy flow as the bed moves against the base (one "
+                       "force for the whole bed); field: the pressure resolved on a grid (sandbox/gas_field.py)")
     viscosity_pa_s: float = param(1.8e-5, POSITIVE, "gas viscosity μ (air at 20 °C)")
     grain_diameter_m: float = param(230e-6, POSITIVE,
                                     "grain size of the real bed the discs stand for (Carman–Kozeny permeability)")
     porosity: float = param(0.4, Check("float", gt=0, lt=1), "porosity of the real bed (Carman–Kozeny permeability)")
     permeability_m2: float | None = param(None, Check("float", gt=0, optional=True),
-                                          "bed permeability k; when set, replaces the Carman–Kozeny value")
+                                          "bed permeability k; when set, replaces the Carman–Kozeny value "
+                                          "(field: the value at the settled packing)")
+    pressure_pa: float = param(101325.0, POSITIVE, "ambient pressure P0 (field: sets the gas's compressibility)")
+    compressible: bool = param(True, Check("bool"),
+                               "field: keep the gas's storage term ε/P0 ∂p/∂t (false: the incompressible limit)")
+    cell_bead_diameters: float = param(1.5, Check("float", ge=0.5, le=20),
+                                       "field: grid cell size in mean bead diameters")
+    headroom_m: float = param(0.05, POSITIVE, "field: the grid reaches this far above the settled bed (p = 0 there)")
 
 
 SECTIONS: dict[str, type] = {

@@ -248,9 +248,22 @@ class World:
         bed_area = self.scene.box.width_m * self.bed_height_m - intruder_area
         self.packing_fraction = bead_area / bed_area
         self.bulk_density_kg_m3 = self.scene.beads.density_kg_m3 * self.packing_fraction
-        self.gas = make_gas(self.scene.gas, self.bulk_density_kg_m3, self.physics_dt)
+        self.gas = self._make_gas()
         self.set_density_ratio(self.scene.intruder.density_ratio)
         self.step_count = 0
+
+    def _make_gas(self):
+        spec = self.scene.gas
+        if spec.model != "field":
+            return make_gas(spec, self.bulk_density_kg_m3, self.physics_dt)
+        from .gas_field import GasField
+
+        return GasField(spec, width_m=self.scene.box.width_m, box_height_m=self.scene.box.height_m,
+                        bed_height_m=self.bed_height_m, depth_m=self.scene.box.depth_m,
+                        bead_radius_m=self.scene.beads.radius_m, bead_radii=self.bead_radii,
+                        bead_density_kg_m3=self.scene.beads.density_kg_m3, packing_fraction=self.packing_fraction,
+                        intruder_radius_m=self.scene.intruder.radius_m, dt_s=self.physics_dt,
+                        bead_rows=self._bead_rows, intruder_row=self._intruder_row, batch_rows=self._batch_rows)
 
     def set_density_ratio(self, density_ratio: float) -> None:
         """Give the intruder density ``density_ratio · ρm`` (allowed at any time, e.g. live in the viewer)."""
@@ -283,7 +296,9 @@ class World:
         from the integer physics-step count, never from an accumulated time."""
         first = self.step_count * self.substeps
         count = steps * self.substeps
-        if self.gas.name != "none":
+        if self.gas.name == "field":
+            self._physics_steps_with_field(first, count)
+        elif self.gas.name != "none":
             self._physics_steps_with_gas(first, count)
         else:
             self._physics_steps(first, count)
@@ -332,6 +347,27 @@ class World:
             bed_acceleration = gas.bed_acceleration(g_eff, relative)
             space.gravity = (0.0, (-self.gravity if lab else g_eff) + bed_acceleration)
             intruder.force = (0.0, factor * bed_acceleration)
+            space.step(dt)
+
+    def _physics_steps_with_field(self, first: int, count: int) -> None:
+        """As :meth:`_physics_steps`, with the resolved gas field setting every body's force each step."""
+        space, dt, gas, intruder = self.space, self.physics_dt, self.gas, self.intruder
+        lab = self.frame == "lab"
+        apparent_gravity = self.drive.apparent_gravity_at
+        displacement = self.drive.displacement_at
+        box = self._box_body
+        y_next = displacement(first * dt) if lab else 0.0
+        y_now = box_velocity = 0.0
+        for n in range(first, first + count):
+            if lab:
+                y_now, y_next = y_next, displacement((n + 1) * dt)
+                box_velocity = (y_next - y_now) / dt
+                box.position = (0.0, y_now)
+                box.velocity = (0.0, box_velocity)
+            else:
+                space.gravity = (0.0, apparent_gravity((n + 0.5) * dt))
+            gas.apply(self._read_bodies(), y_now, box_velocity, intruder.mass)
+            gas.push(space)
             space.step(dt)
 
     # ------------------------------------------------------------------ observation

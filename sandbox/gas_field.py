@@ -1,0 +1,528 @@
+r"""A resolved interstitial-gas pressure field (``gas.model = "field"``).
+
+The uniform porous piston of :mod:`sandbox.gas` gives every grain the same gas force. Here the
+gas pressure is a field on a grid fixed to the box, so the gas can lift, hold or loosen one part
+of the bed and not another, and the impermeable intruder feels the gradient where it is.
+
+Equations (container frame: the box walls are at rest)
+------------------------------------------------------
+Solid mass (grains incompressible), isothermal ideal gas, Darcy's law (gas inertia neglected)::
+
+    ∂(1−ε)/∂t + ∇·((1−ε)u_s) = 0,    ∂(εP)/∂t + ∇·(εP u_g) = 0,    ε(u_g − u_s) = −(k/μ)∇P
+
+Linearised about the ambient pressure P = P0 + p (|p| ≪ P0), dropping p·(…) and advective terms,
+and using the solid equation for ∂ε/∂t::
+
+    (ε/P0) ∂p/∂t = ∇·((k/μ)∇p) − ∇·u_s                                              (1)
+
+The source is the divergence of the solid *velocity*: a bed lifting at U off a closed floor opens
+a gap that only gas fills, and the jump of u_s from 0 (gap) to U (bed) is a sink that lowers the
+pressure under the bed. In the incompressible limit (1) gives ∂p/∂y = μU/k in a rigid bed, the
+piston's equation. Where |p| is not ≪ P0 (a very heavy intruder forced through a fine sand) the
+full-pressure form is solved instead, (ε/P0) ∂p/∂t = (1/P0) ∇·(P (k/μ)∇p) − (P/P0) ∇·u_s with
+P = P0 + p from the previous step (Picard), which is (1) when |p| ≪ P0; the summary reports max |p|/P0.
+
+Force on the solids per unit mixture volume is −∇p (buoyancy −(1−ε)∇p plus drag −ε∇p), shared
+among the solids of a cell by volume: bead b gets −V_b ∇p/φ with φ the local 2D solid area
+fraction (beads and intruder), so a region's solids get −∇p times its volume and the gas force
+on all solids equals the floor pressure times the floor area (Newton's third law on the box).
+
+Discretisation
+--------------
+Finite volumes on a uniform grid of square cells (``gas.cell_bead_diameters`` bead diameters),
+p at cell centres, solid velocity on the faces (staggered), cloud-in-cell deposits of bead area
+and area × velocity; the intruder is deposited as ``INTRUDER_POINTS`` equal-area points. No flux
+through floor and walls; p = 0 on the grid's top, ``gas.headroom_m`` above the settled bed (the
+open top). Backward Euler in time, one solve per physics step, with a banded Cholesky
+factorisation compiled by numba (the whole update is one compiled call: numpy's per-call overhead
+on ~300 cells would cost more than the physics step).
+
+Stable at any β·dt: the beads' own response to the gas is implicit. The velocity the gas gives a
+face's solids in the step, Δu = −dt ∇p/(ρ_s φ), changes the source by ∇·(dt/(ρ_s φ)∇p), so the
+face conductance k/μ gains dt/(ρ_s φ) (a projection step). The remaining explicit part is the
+contact forces' lag of one step.
+
+2D → 3D porosity mapping
+------------------------
+The discs stand for parcels of a finer, real 3D sand. The settled bed's 2D area fraction φ0 maps
+to the real bed's porosity ε0 = ``gas.porosity``, and solid fractions scale with it:
+(1 − ε) = (1 − ε0) φ/φ0, clipped to [``MIN_POROSITY``, ``MAX_POROSITY``]. Permeability from
+Carman–Kozeny, k(ε) = d² ε³/(180 (1 − ε)²), with d = ``gas.grain_diameter_m`` (or scaled so that
+k(ε0) = ``gas.permeability_m2`` when that is given); faces take the harmonic mean of their cells.
+Inside the intruder k is reduced by (1 − f_I)² (it is impermeable).
+
+The intruder
+------------
+An impermeable disc of radius R in a Darcy medium of conductance K = k/μ, in a far-field
+gradient G and moving at U relative to the solid around it, has (exact 2D potential solution)
+p = (G r + B/r) cos θ outside with B = R²(G + U/K), and feels
+
+    F_I = −2 V G − (V/K) U                                                           (2)
+
+twice the displaced-volume force (a 3D sphere: 1.5×) plus a Darcy drag: the gas it displaces
+must flow through the pores. A coarse grid cannot resolve the dipole B/r (a 7.5 mm cell against
+R = 12.5 mm gives 1.1–1.2× for the first term), so (2) is used analytically: G is the gradient
+of the far field, taken from the cos θ and sin θ modes of p on two rings at 1.5 R and 2 R (their
+difference cancels the 1/r dipole of the intruder's own disturbance; walls and floor are no-flux,
+so the rings are reflected there), K and U from the medium in the annulus R < r < 2 R. The force
+(2) replaces the grid's own share for the intruder, and the difference is taken from the beads in
+the annulus (by volume), so momentum still balances exactly. Both terms are implicit in the
+intruder's velocity (the drag on the intruder–annulus pair through its reduced mass, the gradient
+through the pressure solve's response to the intruder's velocity, a 2×2 system), so a very light
+intruder is as stable as a heavy one.
+
+Assumptions: linearised pressure, gas inertia neglected, isothermal; the 2D solid fraction maps
+linearly to the 3D one; beads above the grid feel no gas; no gas drag on grains falling through
+open air above the bed beyond what ``MAX_POROSITY`` allows.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk.batch
+from numba import njit
+
+MIN_POROSITY = 0.26  # densest packing of spheres: no real bed is denser
+MAX_POROSITY = 0.95  # beyond, the "bed" is air with a few grains; k is then large enough that p ≈ 0
+REGULARISING_AREA = 0.5  # face velocity ΣAv / max(ΣA, 0.5 φ0 h²): tends to the solid flux where dilute
+INTRUDER_POINTS = 128
+DISPLACED_VOLUME_FACTOR = 2.0  # equation (2): an impermeable disc feels 2 V (−G); a 3D sphere 1.5
+DRAG_FACTOR = 1.0  # equation (2): the Darcy drag V U/K of the gas the intruder displaces
+ANNULUS_RADIUS = 2.0  # beads within this many intruder radii of its centre share its correction
+
+
+def carman_kozeny(grain_diameter_m: float, porosity: float) -> float:
+    """k = d² ε³ / (180 (1 − ε)²), in m²."""
+    return grain_diameter_m**2 * porosity**3 / (180.0 * (1.0 - porosity) ** 2)
+
+
+# ----------------------------------------------------------------------------------- kernels
+@njit(cache=True, inline="always")
+def _split(f, n):
+    """Lower node, weight of the upper node, both clipped to a grid of n nodes."""
+    if f <= 0.0:
+        return 0, 0.0
+    if f >= n - 1:
+        return n - 2 if n > 1 else 0, 1.0 if n > 1 else 0.0
+    i = int(math.floor(f))
+    return i, f - i
+
+
+@njit(cache=True, inline="always")
+def _deposit(grid, fx, fy, value):
+    """Cloud-in-cell: add value to the four nodes around (fx, fy) (node units, clipped)."""
+    ny, nx = grid.shape
+    i, tx = _split(fx, nx)
+    j, ty = _split(fy, ny)
+    i1 = min(i + 1, nx - 1)
+    j1 = min(j + 1, ny - 1)
+    grid[j, i] += value * (1 - tx) * (1 - ty)
+    grid[j, i1] += value * tx * (1 - ty)
+    grid[j1, i] += value * (1 - tx) * ty
+    grid[j1, i1] += value * tx * ty
+
+
+@njit(cache=True, inline="always")
+def _interp(grid, fx, fy):
+    ny, nx = grid.shape
+    i, tx = _split(fx, nx)
+    j, ty = _split(fy, ny)
+    i1 = min(i + 1, nx - 1)
+    j1 = min(j + 1, ny - 1)
+    return ((1 - tx) * (1 - ty) * grid[j, i] + tx * (1 - ty) * grid[j, i1]
+            + (1 - tx) * ty * grid[j1, i] + tx * ty * grid[j1, i1])
+
+
+@njit(cache=True, fastmath=True)
+def cholesky_banded(band, n, bw):
+    """In-place LLᵀ of an SPD band matrix stored row-wise as band[c, bw − (c − m)] = A[c, m] for
+    c − bw ≤ m ≤ c (the diagonal in column bw), so each row's band is contiguous and the inner
+    products vectorise. Returns False if the matrix is not positive definite."""
+    for c in range(n):
+        m0 = max(0, c - bw)
+        for j in range(m0, c):
+            s = band[c, j - c + bw]
+            oc = m0 - c + bw
+            oj = m0 - j + bw
+            for t in range(j - m0):
+                s -= band[c, oc + t] * band[j, oj + t]
+            band[c, j - c + bw] = s / band[j, bw]
+        s = band[c, bw]
+        for t in range(m0 - c + bw, bw):
+            s -= band[c, t] * band[c, t]
+        if not s > 0.0:
+            return False
+        band[c, bw] = math.sqrt(s)
+    return True
+
+
+@njit(cache=True, fastmath=True)
+def solve_banded(band, n, bw, rhs):
+    """Solve LLᵀ x = rhs in place for each row of rhs (shape (m, n)), L from :func:`cholesky_banded`."""
+    for q in range(rhs.shape[0]):
+        x = rhs[q]
+        for c in range(n):
+            m0 = max(0, c - bw)
+            s = x[c]
+            o = m0 - c + bw
+            for t in range(c - m0):
+                s -= band[c, o + t] * x[m0 + t]
+            x[c] = s / band[c, bw]
+        for c in range(n - 1, -1, -1):
+            x[c] /= band[c, bw]
+            xc = x[c]
+            m0 = max(0, c - bw)
+            o = m0 - c + bw
+            for t in range(c - m0):
+                x[m0 + t] -= band[c, o + t] * xc
+
+
+@njit(cache=True, inline="always")
+def _deposit2(grid_a, grid_b, fx, fy, value_a, value_b):
+    """:func:`_deposit` of two values at the same point into two grids of the same shape."""
+    ny, nx = grid_a.shape
+    i, tx = _split(fx, nx)
+    j, ty = _split(fy, ny)
+    i1 = min(i + 1, nx - 1)
+    j1 = min(j + 1, ny - 1)
+    w00, w01, w10, w11 = (1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty
+    grid_a[j, i] += value_a * w00
+    grid_a[j, i1] += value_a * w01
+    grid_a[j1, i] += value_a * w10
+    grid_a[j1, i1] += value_a * w11
+    grid_b[j, i] += value_b * w00
+    grid_b[j, i1] += value_b * w01
+    grid_b[j1, i] += value_b * w10
+    grid_b[j1, i1] += value_b * w11
+
+
+@njit(cache=True)
+def field_update(state, bead_rows, bead_area, intruder_row, ipx, ipy, ipt_area, radius, y_offset, v_offset,
+                 intruder_mass, p, params, force, diag):
+    """One gas step: deposits, implicit pressure solve, forces on every body.
+
+    ``force`` (rows, 2) is filled, ``p`` (ny, nx) advanced, ``diag`` gets :data:`DIAGNOSTICS`.
+    """
+    ny, nx = p.shape
+    n = nx * ny
+    h, width, depth, rho_s = params[0], params[1], params[2], params[3]
+    phi0, eps0, k_scale, k_floor = params[4], params[5], params[6], params[7]
+    mu, p0, dt, compressible = params[8], params[9], params[10], params[11]
+    displaced_factor, drag_factor = params[12], params[13]
+    height = ny * h
+    cell_area = h * h
+    amin = REGULARISING_AREA * phi0 * cell_area
+
+    # ---- the medium around the intruder: beads within ANNULUS_RADIUS·R of its centre
+    xi = state[intruder_row, 0]
+    yi = state[intruder_row, 1] - y_offset
+    vxi = state[intruder_row, 2]
+    vyi = state[intruder_row, 3] - v_offset
+    reach2 = (ANNULUS_RADIUS * radius) ** 2
+    ann_area = ann_vx = ann_vy = 0.0
+    for b in range(bead_rows.size):
+        r = bead_rows[b]
+        dx = state[r, 0] - xi
+        dy = state[r, 1] - y_offset - yi
+        if dx * dx + dy * dy < reach2:
+            ann_area += bead_area[b]
+            ann_vx += bead_area[b] * state[r, 2]
+            ann_vy += bead_area[b] * (state[r, 3] - v_offset)
+    if ann_area > 0.0:
+        ux, uy = ann_vx / ann_area, ann_vy / ann_area
+    else:
+        ux, uy = vxi, vyi
+    # ---- deposits: beads at their centres, the ghost at equal-area points
+    phi_b = np.zeros((ny, nx))
+    axb = np.zeros((ny, nx + 1))
+    avx = np.zeros((ny, nx + 1))
+    ayb = np.zeros((ny + 1, nx))
+    avy = np.zeros((ny + 1, nx))
+    grid_area = 0.0
+    for b in range(bead_rows.size):
+        r = bead_rows[b]
+        x = state[r, 0]
+        y = state[r, 1] - y_offset
+        if y > height:
+            continue
+        a = bead_area[b]
+        grid_area += a
+        _deposit(phi_b, x / h - 0.5, y / h - 0.5, a / cell_area)
+        _deposit2(axb, avx, x / h, y / h - 0.5, a, a * state[r, 2])
+        _deposit2(ayb, avy, x / h - 0.5, y / h, a, a * (state[r, 3] - v_offset))
+    # the ghost fills the intruder's area with the medium around it (so the grid sees no intruder) and
+    # moves with it: its solid fraction is the beads' share of the free area of the cells within 2R
+    cover = np.zeros((ny, nx))
+    for q in range(ipx.size):
+        y = yi + ipy[q]
+        if y <= height:
+            _deposit(cover, (xi + ipx[q]) / h - 0.5, y / h - 0.5, ipt_area / cell_area)
+    bead_part = free_part = 0.0
+    for j in range(ny):
+        for i in range(nx):
+            dx = (i + 0.5) * h - xi
+            dy = (j + 0.5) * h - yi
+            if dx * dx + dy * dy < reach2:
+                bead_part += phi_b[j, i]
+                free_part += max(1.0 - cover[j, i], 0.0)
+    phi_ghost = min(bead_part / free_part, 1.5 * phi0) if free_part > 0.0 else 0.0
+    ghost_area = phi_ghost * ipt_area
+    for q in range(ipx.size):
+        x = xi + ipx[q]
+        y = yi + ipy[q]
+        if y > height:
+            continue
+        _deposit(phi_b, x / h - 0.5, y / h - 0.5, ghost_area / cell_area)
+        _deposit2(axb, avx, x / h, y / h - 0.5, ghost_area, ghost_area * ux)
+        _deposit2(ayb, avy, x / h - 0.5, y / h, ghost_area, ghost_area * uy)
+
+    # ---- porosity, permeability and storage per cell
+    k = np.empty((ny, nx))
+    store = np.empty((ny, nx))
+    absolute = np.empty((ny, nx))  # P = P0 + p of the last step, kept positive
+    for j in range(ny):
+        for i in range(nx):
+            absolute[j, i] = max(p0 + p[j, i], 0.05 * p0)
+            eps = 1.0 - (1.0 - eps0) * phi_b[j, i] / phi0
+            eps = min(max(eps, MIN_POROSITY), MAX_POROSITY)
+            k[j, i] = max(k_scale * eps**3 / (1.0 - eps) ** 2, k_floor)
+            store[j, i] = compressible * eps / (p0 * dt)
+
+    # ---- face velocities and conductances; the implicit term: the velocity the gas gives the face's solids
+    ubx = np.zeros((ny, nx + 1))
+    cx = np.zeros((ny, nx + 1))
+    for j in range(ny):
+        for i in range(1, nx):
+            area = axb[j, i]
+            den = max(area, amin)
+            ubx[j, i] = avx[j, i] / den
+            implicit = dt * cell_area / (rho_s * den) if area > 0.0 else 0.0
+            kl, kr = k[j, i - 1], k[j, i]
+            gas = 0.5 * (absolute[j, i - 1] + absolute[j, i]) / p0  # P/P0 on the face (full-pressure form)
+            cx[j, i] = gas * (2 * kl * kr / (kl + kr) / mu + implicit) / cell_area
+    uby = np.zeros((ny + 1, nx))
+    cy = np.zeros((ny + 1, nx))
+    for j in range(1, ny + 1):
+        for i in range(nx):
+            area = ayb[j, i]
+            den = max(area, amin)
+            uby[j, i] = avy[j, i] / den
+            implicit = dt * cell_area / (rho_s * den) if area > 0.0 else 0.0
+            if j < ny:
+                kb, kt = k[j - 1, i], k[j, i]
+                gas = 0.5 * (absolute[j - 1, i] + absolute[j, i]) / p0
+                cy[j, i] = gas * (2 * kb * kt / (kb + kt) / mu + implicit) / cell_area
+            else:  # the top: p = 0 half a cell above the last centre, over half a control volume
+                gas = 0.5 * (absolute[j - 1, i] + p0) / p0
+                cy[j, i] = gas * (2 * k[j - 1, i] / mu + implicit) / cell_area
+
+    # ---- the banded system (row-wise band, diagonal in column bw) and its solve
+    bw = nx
+    band = np.zeros((n, bw + 1))
+    rhs = np.zeros((1, n))
+    for j in range(ny):
+        for i in range(nx):
+            c = j * nx + i
+            band[c, bw] = store[j, i] + cx[j, i] + cx[j, i + 1] + cy[j, i] + cy[j + 1, i]
+            if i >= 1:
+                band[c, bw - 1] = -cx[j, i]
+            if j >= 1:
+                band[c, 0] = -cy[j, i]
+            divergence = (ubx[j, i + 1] - ubx[j, i] + uby[j + 1, i] - uby[j, i]) / h
+            rhs[0, c] = store[j, i] * p[j, i] - absolute[j, i] / p0 * divergence
+    if not cholesky_banded(band, n, bw):
+        diag[:] = np.nan
+        return
+    solve_banded(band, n, bw, rhs)
+    for j in range(ny):
+        for i in range(nx):
+            p[j, i] = rhs[0, j * nx + i]
+
+    # ---- forces: each face's mixture force −∇p·V_face shared by the solid area deposited on it, read back
+    # with the deposit's own weights, so the solids get exactly the total (momentum balances)
+    gx = np.zeros((ny, nx + 1))  # ∂p/∂x on the x faces (0 on the walls: no flux)
+    gy = np.zeros((ny + 1, nx))  # ∂p/∂y on the y faces (0 on the floor)
+    fx_area = np.zeros((ny, nx + 1))
+    fy_area = np.zeros((ny + 1, nx))
+    volume_face = cell_area * depth
+    for j in range(ny):
+        for i in range(1, nx):
+            gx[j, i] = (p[j, i] - p[j, i - 1]) / h
+            if axb[j, i] > 0.0:
+                fx_area[j, i] = -gx[j, i] * volume_face / axb[j, i]
+    for j in range(1, ny + 1):
+        for i in range(nx):
+            if j < ny:
+                gy[j, i] = (p[j, i] - p[j - 1, i]) / h
+                if ayb[j, i] > 0.0:
+                    fy_area[j, i] = -gy[j, i] * volume_face / ayb[j, i]
+            else:  # the top face: gradient over half a cell, half a control volume
+                gy[j, i] = -p[j - 1, i] / (0.5 * h)
+                if ayb[j, i] > 0.0:
+                    fy_area[j, i] = -gy[j, i] * 0.5 * volume_face / ayb[j, i]
+    force[:, :] = 0.0
+    for b in range(bead_rows.size):
+        r = bead_rows[b]
+        x = state[r, 0]
+        y = state[r, 1] - y_offset
+        if y > height:
+            continue
+        a = bead_area[b]
+        force[r, 0] = a * _interp(fx_area, x / h, y / h - 0.5)
+        force[r, 1] = a * _interp(fy_area, x / h - 0.5, y / h)
+
+    # ---- the intruder: equation (2) with the far-field gradient and the medium where it is
+    ghost_x = ghost_y = grad_x = grad_y = k_sum = 0.0
+    inside = 0
+    for q in range(ipx.size):
+        x = xi + ipx[q]
+        y = yi + ipy[q]
+        if y > height:
+            continue
+        inside += 1
+        ghost_x += ghost_area * _interp(fx_area, x / h, y / h - 0.5)
+        ghost_y += ghost_area * _interp(fy_area, x / h - 0.5, y / h)
+        grad_x += _interp(gx, x / h, y / h - 0.5)
+        grad_y += _interp(gy, x / h - 0.5, y / h)
+        k_sum += _interp(k, x / h - 0.5, y / h - 0.5)
+    volume = math.pi * radius * radius * depth
+    fix = fiy = drag_x = drag_y = 0.0
+    k_medium = np.inf
+    if inside > 0:
+        share = volume * inside / ipx.size  # the part of the intruder inside the grid
+        grad_x /= inside  # the far field: the grid holds no disturbance of the intruder's own
+        grad_y /= inside
+        k_medium = k_sum / inside
+        push_x = -displaced_factor * share * grad_x
+        push_y = -displaced_factor * share * grad_y
+        if ann_area > 0.0:
+            # the drag on the velocity relative to the medium at the end of the step (backward Euler, with
+            # this step's push in it): a very light intruder then moves with the medium, at the terminal
+            # slip where drag and push balance, instead of being blown away by the push in one step
+            resistance = drag_factor * share * mu / k_medium  # V/K: force per unit relative velocity
+            reduced = 1.0 / intruder_mass + 1.0 / (rho_s * grid_area * depth)
+            scale = resistance / (1.0 + dt * resistance * reduced)
+            drag_x = scale * (vxi - ux + dt * push_x / intruder_mass)
+            drag_y = scale * (vyi - uy + dt * push_y / intruder_mass)
+        fix = push_x - drag_x
+        fiy = push_y - drag_y
+    force[intruder_row, 0] = fix
+    force[intruder_row, 1] = fiy
+    # the ghost's share and the intruder's force differ; the difference is the reaction to the intruder's
+    # dipole, which reaches the box's walls and floor (its net force on any annulus around the intruder
+    # is zero), so it is spread over every bead in the grid by volume: momentum balances, no local kick
+    if grid_area > 0.0:
+        dfx = (fix - ghost_x) / grid_area
+        dfy = (fiy - ghost_y) / grid_area
+        for b in range(bead_rows.size):
+            r = bead_rows[b]
+            if state[r, 1] - y_offset <= height:
+                force[r, 0] -= dfx * bead_area[b]
+                force[r, 1] -= dfy * bead_area[b]
+
+    total_x = total_y = 0.0
+    for r in range(force.shape[0]):
+        total_x += force[r, 0]
+        total_y += force[r, 1]
+    floor = 0.0
+    pmax = 0.0
+    for i in range(nx):
+        floor += p[0, i]
+    for j in range(ny):
+        for i in range(nx):
+            pmax = max(pmax, abs(p[j, i]))
+    diag[0] = floor / nx
+    diag[1] = pmax
+    diag[2] = total_x
+    diag[3] = total_y
+    diag[4] = fix
+    diag[5] = fiy
+    diag[6] = ghost_x
+    diag[7] = ghost_y
+    diag[8] = grad_x
+    diag[9] = grad_y
+    diag[10] = drag_x
+    diag[11] = drag_y
+    diag[12] = k_medium
+    diag[13] = phi_ghost
+
+
+DIAGNOSTICS = ("floor_pressure_pa", "max_abs_pressure_pa", "total_force_x_n", "total_force_y_n",
+               "intruder_force_x_n", "intruder_force_y_n", "ghost_force_x_n", "ghost_force_y_n",
+               "gradient_x_pa_m", "gradient_y_pa_m", "intruder_drag_x_n", "intruder_drag_y_n",
+               "medium_permeability_m2", "ghost_solid_fraction")
+
+
+# ----------------------------------------------------------------------------------- the model
+class GasField:
+    """The pressure field of one world's bed; :meth:`apply` sets the gas force on every body.
+
+    Built after settling (it needs the settled bed's height and packing fraction φ0).
+    """
+
+    name = "field"
+    needs_state = True
+
+    def __init__(self, spec, *, width_m: float, box_height_m: float, bed_height_m: float, depth_m: float,
+                 bead_radius_m: float, bead_radii: np.ndarray, bead_density_kg_m3: float, packing_fraction: float,
+                 intruder_radius_m: float, dt_s: float, bead_rows: np.ndarray, intruder_row: int, batch_rows: int):
+        self.spec = spec
+        self.nx = max(4, int(round(width_m / (spec.cell_bead_diameters * 2 * bead_radius_m))))
+        self.h = width_m / self.nx
+        grid_height = min(box_height_m, bed_height_m + spec.headroom_m)
+        self.ny = max(2, int(math.ceil(grid_height / self.h - 1e-6)))
+        self.k0 = spec.permeability_m2 if spec.permeability_m2 is not None else carman_kozeny(
+            spec.grain_diameter_m, spec.porosity)
+        eps0 = spec.porosity
+        k_scale = self.k0 * (1 - eps0) ** 2 / eps0**3  # k(ε) = k_scale ε³/(1 − ε)²
+        self.params = np.array([self.h, width_m, depth_m, bead_density_kg_m3, packing_fraction, eps0, k_scale,
+                                1e-4 * self.k0, spec.viscosity_pa_s, spec.pressure_pa, dt_s,
+                                1.0 if spec.compressible else 0.0, DISPLACED_VOLUME_FACTOR, DRAG_FACTOR])
+        self.p = np.zeros((self.ny, self.nx))
+        self.bead_rows = np.ascontiguousarray(bead_rows, dtype=np.int64)
+        self.bead_area = np.ascontiguousarray(math.pi * np.asarray(bead_radii) ** 2, dtype=np.float64)
+        self.intruder_row = int(intruder_row)
+        self.radius = intruder_radius_m
+        # sunflower lattice: equal-area points filling the disc
+        q = np.arange(INTRUDER_POINTS) + 0.5
+        rr = intruder_radius_m * np.sqrt(q / INTRUDER_POINTS)
+        theta = q * math.pi * (3 - math.sqrt(5))
+        self.ipx = rr * np.cos(theta)
+        self.ipy = rr * np.sin(theta)
+        self.ipt_area = math.pi * intruder_radius_m**2 / INTRUDER_POINTS
+        self.force = np.zeros((batch_rows, 2))
+        self._force_buffer = pymunk.batch.Buffer()
+        self._force_buffer.set_float_buf(self.force.reshape(-1))
+        self.diagnostics = np.zeros(len(DIAGNOSTICS))
+        self.max_abs_pressure_pa = 0.0
+        self.updates = 0
+
+    @property
+    def grid_height_m(self) -> float:
+        return self.ny * self.h
+
+    def apply(self, state: np.ndarray, y_offset: float, v_offset: float, intruder_mass: float) -> None:
+        """Update p from the bodies' state (rows, 4: x, y, vx, vy; lab frame minus the box's
+        offset and velocity) and fill :attr:`force` for every body row."""
+        field_update(state, self.bead_rows, self.bead_area, self.intruder_row, self.ipx, self.ipy, self.ipt_area,
+                     self.radius, y_offset, v_offset, intruder_mass, self.p, self.params, self.force,
+                     self.diagnostics)
+        self.updates += 1
+        peak = self.diagnostics[1]
+        if not math.isfinite(peak) or peak > self.max_abs_pressure_pa:
+            self.max_abs_pressure_pa = peak if math.isfinite(peak) else float("inf")
+
+    def push(self, space) -> None:
+        """Set the forces on the space's bodies (pymunk clears forces after every step)."""
+        pymunk.batch.set_space_bodies(space, pymunk.batch.BodyFields.FORCE, self._force_buffer)
+
+    def last(self) -> dict:
+        return dict(zip(DIAGNOSTICS, map(float, self.diagnostics)))
+
+    def summary(self) -> dict:
+        """What the run summary reports about the gas."""
+        return {"gas_grid": f"{self.nx}x{self.ny}", "gas_cell_m": self.h, "gas_permeability_m2": self.k0,
+                "gas_max_pressure_pa": self.max_abs_pressure_pa,
+                "gas_max_pressure_over_ambient": self.max_abs_pressure_pa / self.spec.pressure_pa}
