@@ -8,7 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-from .errors import EXIT_INPUT, EXIT_NUMERICAL, InputError, NumericalError
+from .core.errors import EXIT_INPUT, EXIT_NUMERICAL, InputError, NumericalError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -127,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
 
 # ----------------------------------------------------------------------------- commands
 def cmd_list(args) -> int:
-    from .scene import describe_scenes
+    from .core.scene import describe_scenes
 
     for line in describe_scenes():
         print(line)
@@ -135,7 +135,7 @@ def cmd_list(args) -> int:
 
 
 def cmd_fields(args) -> int:
-    from .scene import field_docs
+    from .core.scene import field_docs
 
     if args.markdown:
         print("| field | default | meaning (accepted values) |\n|---|---|---|")
@@ -148,7 +148,7 @@ def cmd_fields(args) -> int:
 
 
 def _load(args):
-    from .scene import load_scene, parse_overrides
+    from .core.scene import load_scene, parse_overrides
 
     return load_scene(args.scene, parse_overrides(args.overrides))
 
@@ -159,8 +159,8 @@ def _check_out_dir(path: Path | None) -> None:
 
 
 def cmd_run(args) -> int:
-    from .experiment import Experiment
-    from .outputs import clean_for_json, write_csv, write_json
+    from .core.experiment import Experiment
+    from .core.outputs import clean_for_json, write_csv, write_json
 
     scene = _load(args)
     _check_out_dir(args.out)
@@ -213,7 +213,7 @@ def human_summary(s: dict) -> str:
 def cmd_model(args) -> int:
     import math
 
-    from . import model
+    from .core import model
 
     for name in ("gamma", "nu0", "frequency_hz"):
         value = getattr(args, name)
@@ -250,7 +250,7 @@ def cmd_model(args) -> int:
 def _fit_from_csv(path: Path, gamma: float):
     import csv
 
-    from .model import fit_line
+    from .core.model import fit_line
 
     try:
         with open(path, newline="", encoding="utf-8") as handle:
@@ -286,7 +286,7 @@ def _positive(option: str, value: float | None) -> None:
 
 def _render_panels(args):
     """(scenes, labels) for `sandbox render`: the positional scenes, or --side panels of the first."""
-    from .scene import load_scene, parse_overrides
+    from .core.scene import load_scene, parse_overrides
 
     common = parse_overrides(args.overrides)
     if not args.side:
@@ -304,8 +304,8 @@ def _render_panels(args):
 
 
 def cmd_render(args) -> int:
-    from .experiment import Experiment
-    from .video import parse_size, render_video
+    from .core.experiment import Experiment
+    from .show.video import parse_size, render_video
 
     _positive("--fps", args.fps)
     _positive("--speed", args.speed)
@@ -329,7 +329,7 @@ def cmd_render(args) -> int:
 
 
 def cmd_view(args) -> int:
-    from .video import parse_size
+    from .show.video import parse_size
 
     scene = _load(args)
     size = parse_size(args.size)
@@ -338,7 +338,7 @@ def cmd_view(args) -> int:
         raise InputError(f"--frames {args.frames}: allowed: an integer >= 1")
     import pygame
 
-    from .viewer import Viewer
+    from .show.viewer import Viewer
 
     try:
         Viewer(scene, size=size, fps=args.fps).run(frames=args.frames)
@@ -349,7 +349,7 @@ def cmd_view(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .bench import CASES, DEFAULT_OUT, run_cases
+    from .studies.bench import CASES, DEFAULT_OUT, run_cases
 
     if args.list:
         for name, fn in CASES.items():
@@ -407,12 +407,12 @@ def bench_headline(name: str, r: dict) -> str:
 
 
 def cmd_stress(args) -> int:
-    from .stress import run_stress
+    from .studies.stress import run_stress
 
     _check_out_dir(args.out)
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers {args.workers}: allowed: an integer >= 1")
-    from .scene import load_scene, parse_overrides
+    from .core.scene import load_scene, parse_overrides
 
     overrides = parse_overrides(args.overrides)
     load_scene("smoke", overrides)  # refuse a bad --set before any cell runs
@@ -428,8 +428,8 @@ def cmd_stress(args) -> int:
 def cmd_sweep(args) -> int:
     import os
 
-    from .scene import load_scene, parse_overrides, resolve_scene_path
-    from .sweep import parse_list, parse_vary, plan, run_sweep
+    from .core.scene import load_scene, parse_overrides, resolve_scene_path
+    from .studies.sweep import parse_list, parse_vary, plan, run_sweep
 
     overrides = parse_overrides(args.overrides)
     base = load_scene(args.scene, overrides)

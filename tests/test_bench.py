@@ -5,7 +5,7 @@ import math
 
 import pytest
 
-from sandbox.bench import CASES, exact_bounces
+from sandbox.studies.bench import CASES, exact_bounces
 from sandbox.cli import main
 
 

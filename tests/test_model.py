@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from sandbox import model
+from sandbox.core import model
 from sandbox.cli import main
 
 

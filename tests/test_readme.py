@@ -3,7 +3,7 @@
 import re
 from pathlib import Path
 
-from sandbox.scene import field_docs
+from sandbox.core.scene import field_docs
 
 README = (Path(__file__).resolve().parent.parent / "README.md").read_text()
 

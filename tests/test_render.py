@@ -7,9 +7,9 @@ import pygame
 import pytest
 
 from sandbox.cli import main
-from sandbox.experiment import Experiment
-from sandbox.render import BAND_COLOURS, INTRUDER_COLOUR, Renderer
-from sandbox.scene import load_scene
+from sandbox.core.experiment import Experiment
+from sandbox.show.render import BAND_COLOURS, INTRUDER_COLOUR, Renderer
+from sandbox.core.scene import load_scene
 
 
 def _pixel(surface, x, y):
@@ -102,7 +102,7 @@ def test_bad_render_options_exit_2(tmp_path, capsys):
 
 
 def test_the_viewer_runs_scripted_frames_and_the_world_reacts(tmp_path):
-    from sandbox.viewer import Viewer
+    from sandbox.show.viewer import Viewer
 
     assert os.environ["SDL_VIDEODRIVER"] == "dummy"
     viewer = Viewer(load_scene("smoke"), size=(480, 320), fps=30, fixed_frame_time=True, screenshot_dir=tmp_path)
@@ -123,9 +123,17 @@ def test_the_viewer_runs_scripted_frames_and_the_world_reacts(tmp_path):
 
 
 def test_core_modules_do_not_import_pygame_or_matplotlib():
+    # every module in sandbox/core, plus the front door, the CLI and the sweep, in a fresh interpreter
     import subprocess
     import sys
+    from pathlib import Path
 
-    code = ("import sys, sandbox.world, sandbox.experiment, sandbox.sweep, sandbox.cli;"
+    import sandbox.core
+
+    core = sorted(f"sandbox.core.{p.stem}" for p in Path(sandbox.core.__file__).parent.glob("*.py")
+                  if p.stem != "__init__")
+    assert {"sandbox.core.world", "sandbox.core.experiment", "sandbox.core.scene"} <= set(core)
+    modules = core + ["sandbox", "sandbox.cli", "sandbox.studies.sweep"]
+    code = (f"import importlib, sys; [importlib.import_module(m) for m in {modules!r}];"
             "bad = [m for m in ('pygame', 'matplotlib') if m in sys.modules]; print(bad); sys.exit(bool(bad))")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0

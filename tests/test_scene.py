@@ -6,7 +6,7 @@ import sys
 import pytest
 
 from sandbox.cli import main
-from sandbox.scene import Scene, load_scene, scene_from_dict, shipped_scenes
+from sandbox.core.scene import Scene, load_scene, scene_from_dict, shipped_scenes
 
 from .conftest import write_scene
 

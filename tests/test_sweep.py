@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from sandbox.cli import main
-from sandbox.plots import COMPARISON_SIZE_PX
-from sandbox.sweep import aggregate
+from sandbox.show.plots import COMPARISON_SIZE_PX
+from sandbox.studies.sweep import aggregate
 
 SWEEP = ["sweep", "smoke", "--ratios", "0.5,3", "--seeds", "2", "--set", "duration_s=1.0", "--quiet"]
 
@@ -153,7 +153,7 @@ def test_comparison_png_is_a_valid_png_of_the_expected_size(tmp_path):
 def test_runs_too_fast_for_a_fit_are_marked_on_the_plot_not_dropped():
     import matplotlib.pyplot as plt
 
-    from sandbox.plots import _against_density_ratio
+    from sandbox.show.plots import _against_density_ratio
 
     def row(ratio, seed, velocity, direction):
         return {"task_id": f"{ratio}-{seed}", "density_ratio": str(ratio), "seed": str(seed), "group": "{}",

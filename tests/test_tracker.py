@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from sandbox.scene import Tracker
-from sandbox.tracker import IntruderTracker, direction, fit_velocity
+from sandbox.core.scene import Tracker
+from sandbox.core.tracker import IntruderTracker, direction, fit_velocity
 
 
 def test_noise_free_line_gives_its_slope_exactly():

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from sandbox.drive import STANDARD_GRAVITY as G
-from sandbox.experiment import Experiment
-from sandbox.scene import load_scene, shipped_scenes
-from sandbox.world import World
+from sandbox.core.drive import STANDARD_GRAVITY as G
+from sandbox.core.experiment import Experiment
+from sandbox.core.scene import load_scene, shipped_scenes
+from sandbox.core.world import World
 
 
 def _drop_intruder(frame: str, dt: float, duration: float, gamma: float = 4.7):

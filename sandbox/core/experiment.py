@@ -14,7 +14,7 @@ import time
 
 import numpy as np
 
-from . import __version__
+from .. import __version__
 from .errors import NumericalError
 from .guards import Guards
 from .model import predict

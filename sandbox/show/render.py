@@ -24,7 +24,7 @@ import numpy as np  # noqa: E402
 import pygame  # noqa: E402
 import pygame.gfxdraw  # noqa: E402
 
-from .experiment import Experiment  # noqa: E402
+from ..core.experiment import Experiment  # noqa: E402
 
 BAND_COLOURS = [(222, 186, 120), (96, 128, 170), (200, 120, 90), (120, 160, 110), (170, 140, 190), (110, 170, 175)]
 INTRUDER_COLOUR = (230, 40, 40)

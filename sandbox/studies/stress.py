@@ -17,10 +17,10 @@ import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-from .errors import InputError
-from .outputs import clean_for_json, write_csv, write_json
-from .progress import Progress
-from .scene import load_scene, predicted_bed_height
+from ..core.errors import InputError
+from ..core.outputs import clean_for_json, write_csv, write_json
+from ..core.progress import Progress
+from ..core.scene import load_scene, predicted_bed_height
 
 DT_VALUES = [1 / 250, 1 / 500, 1 / 1000, 1 / 2000, 1 / 4000, 1 / 8000]
 AXES = {
@@ -68,8 +68,8 @@ def cell_overrides(axis: str, value, dt: float) -> dict:
 
 def run_cell(payload: dict) -> dict:
     """One stress cell (in a worker): status, guard, figures."""
-    from .errors import NumericalError
-    from .experiment import Experiment
+    from ..core.errors import NumericalError
+    from ..core.experiment import Experiment
 
     row = {"axis": payload["axis"], "value": payload["value"], "dt_s": payload["dt"]}
     try:

@@ -300,11 +300,11 @@ class Scene:
 # --------------------------------------------------------------------------- loading
 def scene_dir() -> Path:
     """Directory of the shipped scenes (installed inside the package as sandbox/scenes)."""
-    here = Path(__file__).resolve().parent
-    for candidate in (here / "scenes", here.parent / "scenes"):
+    package = Path(__file__).resolve().parent.parent  # sandbox/, this file is sandbox/core/scene.py
+    for candidate in (package / "scenes", package.parent / "scenes"):
         if candidate.is_dir() and any(candidate.glob("*.toml")):
             return candidate
-    return here.parent / "scenes"
+    return package.parent / "scenes"
 
 
 def shipped_scenes() -> dict[str, Path]:

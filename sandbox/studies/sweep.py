@@ -31,10 +31,10 @@ from typing import Any, Iterator
 import numpy as np
 from scipy import stats
 
-from .errors import InputError, NumericalError
-from .outputs import clean_for_json, write_csv, write_json
-from .progress import Progress
-from .scene import Scene, parse_override, scene_from_dict
+from ..core.errors import InputError, NumericalError
+from ..core.outputs import clean_for_json, write_csv, write_json
+from ..core.progress import Progress
+from ..core.scene import Scene, parse_override, scene_from_dict
 
 SUMMARY_COLUMNS = [
     "velocity_mm_s", "velocity_se_mm_s", "velocity_ci95_mm_s", "direction", "model_velocity_mm_s",
@@ -108,7 +108,7 @@ def plan(base: Scene, raw: dict, ratios: list[float], seeds: int, vary: dict[str
 
 def run_task(payload: dict) -> dict:
     """Run one task (in a worker) and return its results row plus its strobe trajectory."""
-    from .experiment import Experiment
+    from ..core.experiment import Experiment
 
     scene = scene_from_dict(payload["scene_raw"], source=payload["scene_source"], name=payload["scene_name"],
                             overrides=payload["overrides"])
@@ -157,7 +157,7 @@ class ResultsFile:
                 rows.append(dict(zip(COLUMNS, fields)))
                 good.append(line)
         if len(good) != len(lines):
-            from .outputs import write_atomic
+            from ..core.outputs import write_atomic
 
             write_atomic(self.path, "".join(good))
         return rows
@@ -246,7 +246,7 @@ def run_sweep(tasks: list[Task], out: Path, workers: int | None = None, dask_add
     fit["sweep"] = {"runs": len(rows), "ran_now": len(todo), "wall_time_s": wall,
                     "executor": f"dask {dask_address}" if dask_address else f"local x{workers or os.cpu_count()}"}
     write_json(out / "fit.json", clean_for_json(fit))
-    from .plots import comparison_plot
+    from ..show.plots import comparison_plot
 
     comparison_plot(rows, fit, out / "comparison.png", trajectories_dir=out / "trajectories")
     return fit
@@ -292,7 +292,7 @@ def per_ratio_means(rows: list[dict]) -> list[dict]:
 
 def aggregate(rows: list[dict], gamma: float) -> dict:
     """fit.json: per group of varied fields, the per-ratio means and the line fit."""
-    from .model import fit_line
+    from ..core.model import fit_line
 
     groups: dict[str, list[dict]] = {}
     for row in rows:

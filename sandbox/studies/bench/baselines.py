@@ -22,10 +22,10 @@ import time
 import numpy as np
 from scipy import stats
 
-from .gas import intruder_correction_force, make_gas
-from .scene import Scene
-from .tracker import IntruderTracker
-from .world import World, column_median
+from ...core.gas import intruder_correction_force, make_gas
+from ...core.scene import Scene
+from ...core.tracker import IntruderTracker
+from ...core.world import World, column_median
 
 
 def _run_fields(summary: dict) -> dict:
@@ -36,14 +36,14 @@ def _run_fields(summary: dict) -> dict:
 
 
 def sandbox_run(scene: Scene) -> dict:
-    from .experiment import Experiment
+    from ...core.experiment import Experiment
 
     return _run_fields(Experiment(scene).run())
 
 
 def first_attempt_pymunk_run(scene: Scene) -> dict:
     """The sandbox's bed stepped with pymunk's default index and contact settings, guards off."""
-    from .experiment import Experiment
+    from ...core.experiment import Experiment
 
     naive = scene.with_overrides({"solver.broadphase": "tree", "guards.max_overlap_ratio": 1e9,
                                   "guards.max_speed_factor": 1e9, "guards.max_energy_factor": 1e9})

@@ -18,9 +18,9 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 import pygame  # noqa: E402
 
-from .errors import InputError, NumericalError  # noqa: E402
-from .experiment import Experiment  # noqa: E402
-from .progress import Progress  # noqa: E402
+from ..core.errors import InputError, NumericalError  # noqa: E402
+from ..core.experiment import Experiment  # noqa: E402
+from ..core.progress import Progress  # noqa: E402
 from .render import Renderer, frame_bytes  # noqa: E402
 
 VIDEO_SUFFIXES = (".mp4", ".gif")

@@ -24,10 +24,10 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 import pygame  # noqa: E402
 
-from .experiment import Experiment  # noqa: E402
+from ..core.experiment import Experiment  # noqa: E402
+from ..core.scene import Scene  # noqa: E402
+from ..core.world import World  # noqa: E402
 from .render import Renderer  # noqa: E402
-from .scene import Scene  # noqa: E402
-from .world import World  # noqa: E402
 
 KEY_HELP = "space pause  . step  r reset  -/= speed  up/down ρi/ρm  left/right Γ  t trail  h HUD  p plot  s shot  q quit"
 

@@ -33,8 +33,8 @@ from typing import Callable
 
 import numpy as np
 
-from .drive import STANDARD_GRAVITY as G
-from .outputs import clean_for_json, write_csv, write_json
+from ...core.drive import STANDARD_GRAVITY as G
+from ...core.outputs import clean_for_json, write_csv, write_json
 
 CASES: dict[str, Callable[[bool, Path], dict]] = {}
 DEFAULT_OUT = Path("benchmarks/results")
@@ -78,8 +78,8 @@ def median_time(fn, repeats: int, warmup: int = 1) -> tuple[float, list[float]]:
 
 # ============================================================================ validation
 def _free_fall(quick: bool) -> dict:
-    from .scene import load_scene
-    from .world import World
+    from ...core.scene import load_scene
+    from ...core.world import World
 
     rows = []
     for dt in (1e-3, 5e-4, 2.5e-4):
@@ -153,8 +153,8 @@ def simulated_bounces(amplitude: float, omega: float, restitution: float, radius
     """The same disc and plate in pymunk with the sandbox's contact settings (lab frame, kinematic plate)."""
     import pymunk
 
-    from .scene import Solver
-    from .world import configure_space
+    from ...core.scene import Solver
+    from ...core.world import configure_space
 
     space, _ = configure_space(Solver(dt_s=dt, broadphase="tree"), radius, 2)
     space.gravity = (0.0, -G)
@@ -227,8 +227,8 @@ def _settled_column(quick: bool) -> dict:
     """A single column of discs in a box one diameter wide: overlaps at rest against exact zero."""
     import pymunk
 
-    from .scene import Solver
-    from .world import configure_space
+    from ...core.scene import Solver
+    from ...core.world import configure_space
 
     r, n, dt = 0.0025, 20, 5e-4
     space, _ = configure_space(Solver(dt_s=dt, broadphase="tree"), r, n)
@@ -263,8 +263,8 @@ def _elastic_gas(quick: bool) -> dict:
     """Discs with e = 1, no friction, no gravity: kinetic energy should stay what it was."""
     import pymunk
 
-    from .scene import Solver
-    from .world import configure_space
+    from ...core.scene import Solver
+    from ...core.world import configure_space
 
     rng = np.random.default_rng(7)
     r, dt, n = 0.0025, 5e-4, 100 if quick else 300
@@ -315,8 +315,8 @@ def validation(quick: bool, out: Path) -> dict:
 @case("overhead")
 def overhead(quick: bool, out: Path) -> dict:
     """The sandbox's step loop (drive, strobes, tracker, guards) against a bare space.step loop."""
-    from .experiment import Experiment
-    from .scene import load_scene
+    from ...core.experiment import Experiment
+    from ...core.scene import load_scene
 
     # Vacuum, so that a bare loop can replay the forcing exactly (the gas's force depends on the
     # state; its cost is physics and reported apart as gas_probe_fraction).
@@ -369,8 +369,8 @@ def overhead(quick: bool, out: Path) -> dict:
 _SCALING_PROBE = r"""
 import ctypes, json, os, sys, time, tracemalloc
 os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})  # one core, no migrations: the timing is the engine's
-from sandbox.scene import load_scene
-from sandbox.world import World
+from sandbox.core.scene import load_scene
+from sandbox.core.world import World
 count = int(sys.argv[1]); steps = int(sys.argv[2])
 
 class MallInfo2(ctypes.Structure):
@@ -465,8 +465,8 @@ def _plot_scaling(rows, path: Path) -> None:
 
 # ============================================================================ pareto
 def _velocity_runs(scene_name: str, overrides: dict, seeds: list[int], workers: int) -> list[dict]:
-    from .scene import resolve_scene_path
-    from .sweep import run_task
+    from ...core.scene import resolve_scene_path
+    from ..sweep import run_task
 
     import tomllib
 
@@ -574,7 +574,7 @@ def time_to_answer(quick: bool, out: Path) -> dict:
     """Wall time to a ±10 % velocity: the sandbox, a first-attempt pymunk script, Box2D v3."""
     from .baselines import ENGINES
     from .baselines import time_to_answer as engine_time_to_answer
-    from .scene import load_scene
+    from ...core.scene import load_scene
 
     name = "smoke" if quick else "reverse_buoyancy_heavy"
     target = 0.5 if quick else 0.1
@@ -634,13 +634,13 @@ def _plot_time_to_answer(results: dict, target: float, path: Path) -> None:
 @case("render")
 def render_cost(quick: bool, out: Path) -> dict:
     """Frame draw time with 800+ discs at 1280x720, and an MP4 export against the same run headless."""
-    from .render import Renderer  # first: it quiets pygame's banner, which would land in --json output
+    from ...show.render import Renderer  # first: it quiets pygame's banner, which would land in --json output
 
     import pygame
 
-    from .experiment import Experiment
-    from .scene import load_scene
-    from .video import render_video
+    from ...core.experiment import Experiment
+    from ...core.scene import load_scene
+    from ...show.video import render_video
 
     overrides = {"beads.count": 820, "box.height_m": 0.32}
     scene = load_scene("reverse_buoyancy_heavy", overrides)

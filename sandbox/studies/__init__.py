@@ -1,0 +1,1 @@
+"""Studies built from many runs: density sweeps, the stability map and the benchmarks."""
