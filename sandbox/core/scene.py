@@ -28,11 +28,8 @@ from typing import Any
 
 from . import drive as _drive
 from .errors import InputError
-
-# Densest random packing of slightly polydisperse discs; used to predict bed heights.
-RANDOM_CLOSE_PACKING_2D = 0.82
-# The bed may fill at most this fraction of the box height: it dilates and flies when shaken.
-MAX_FILL_FRACTION = 0.6
+from .geometry import (MAX_FILL_FRACTION, RANDOM_CLOSE_PACKING_2D, lattice_rows, max_bead_radius, mean_bead_area,
+                       predicted_bed_height)
 
 
 # --------------------------------------------------------------------------- field checks
@@ -506,25 +503,6 @@ def _resolve_shaking(shaking: Shaking, table: dict, source: str, over: set[str])
     return dataclasses.replace(shaking, gamma=gamma)
 
 
-def predicted_bed_height(scene: Scene) -> float:
-    """Settled bed height (m) at random close packing, intruder included."""
-    b = scene.beads
-    mean_area = math.pi * b.radius_m**2 * (1 + b.radius_spread**2 / 3)  # E[r²] for uniform radii
-    area = b.count * mean_area + math.pi * scene.intruder.radius_m**2
-    return area / (RANDOM_CLOSE_PACKING_2D * scene.box.width_m)
-
-
-def lattice_rows(scene: Scene) -> tuple[int, int, float]:
-    """(discs per row, rows, row spacing m) of the loose hexagonal lattice the bed is dropped from."""
-    r_max = scene.beads.radius_m * (1 + scene.beads.radius_spread)
-    pitch = 2.05 * r_max
-    per_row = max(1, int((scene.box.width_m - pitch / 2) / pitch))
-    # the intruder displaces about its area in lattice sites
-    hole = math.ceil(math.pi * (scene.intruder.radius_m + r_max) ** 2 / (pitch * pitch * math.sqrt(3) / 2))
-    rows = math.ceil((scene.beads.count + hole) / per_row)
-    return per_row, rows, pitch * math.sqrt(3) / 2
-
-
 def _check_relations(scene: Scene, source: str, over: set[str]) -> None:
     """Checks that involve several fields: sizes that fit, steps that resolve the drive."""
 
@@ -532,7 +510,7 @@ def _check_relations(scene: Scene, source: str, over: set[str]) -> None:
         return _fail(source, dotted, value, allowed, dotted in over)
 
     box, beads, intr, shaking, solver = scene.box, scene.beads, scene.intruder, scene.shaking, scene.solver
-    r_max = beads.radius_m * (1 + beads.radius_spread)
+    r_max = max_bead_radius(scene)
     if 2 * r_max * 4 > box.width_m:
         raise fail("beads.radius_m", beads.radius_m, f"a radius whose discs fit 4 across the {box.width_m:g} m box "
                    f"(at most {box.width_m / 8 / (1 + beads.radius_spread):.4g} m)")
@@ -547,8 +525,8 @@ def _check_relations(scene: Scene, source: str, over: set[str]) -> None:
     per_row, rows, spacing = lattice_rows(scene)
     fill_limit = MAX_FILL_FRACTION * box.height_m
     if bed > fill_limit or (rows + 1) * spacing > box.height_m:
-        mean_area = math.pi * beads.radius_m**2 * (1 + beads.radius_spread**2 / 3)
-        most = int((fill_limit * RANDOM_CLOSE_PACKING_2D * box.width_m - math.pi * intr.radius_m**2) / mean_area)
+        most = int((fill_limit * RANDOM_CLOSE_PACKING_2D * box.width_m - math.pi * intr.radius_m**2)
+                   / mean_bead_area(scene))
         most = min(most, int((box.height_m / spacing - 2) * per_row))
         raise fail("beads.count", beads.count,
                    f"at most {max(most, 0)} beads of radius {beads.radius_m:g} m in this box "

@@ -30,7 +30,8 @@ import pymunk.batch
 
 from .drive import STANDARD_GRAVITY
 from .gas import NoGas, SolidVelocityProbe, make_gas
-from .scene import Scene, lattice_rows
+from .geometry import intruder_start, lattice_pitch, lattice_sites
+from .scene import Scene
 
 _BODY_FIELDS = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
 _CONTACT_FIELDS = pymunk.batch.ArbiterFields.DISTANCE_1 | pymunk.batch.ArbiterFields.DISTANCE_2
@@ -157,36 +158,12 @@ class World:
 
     def _intruder_start(self) -> tuple[float, float]:
         """Intruder centre in lattice coordinates: start_depth of the way down the loose bed."""
-        per_row, rows, spacing = lattice_rows(self.scene)
-        r_max = self.scene.beads.radius_m * (1 + self.scene.beads.radius_spread)
-        top = r_max + (rows - 1) * spacing + r_max
-        radius = self.scene.intruder.radius_m
-        y = top - self.scene.intruder.start_depth * top
-        y = min(max(y, radius + r_max), max(top - radius, radius + r_max))
-        return self.scene.box.width_m / 2, y
+        return intruder_start(self.scene)
 
     def _make_beads(self) -> tuple[np.ndarray, list[pymunk.Body]]:
         beads = self.scene.beads
-        r_max = beads.radius_m * (1 + beads.radius_spread)
-        per_row, rows, spacing = lattice_rows(self.scene)
-        pitch = 2.05 * r_max
-        ix, iy = self._intruder_start()
-        keep_out = self.scene.intruder.radius_m + 1.05 * r_max
-        sites = []
-        for row in range(rows + 2):
-            shift = pitch / 2 if row % 2 else 0.0
-            y = r_max + row * spacing
-            for col in range(per_row):
-                x = r_max + shift + col * pitch
-                if x > self.scene.box.width_m - r_max:
-                    continue
-                if math.hypot(x - ix, y - iy) < keep_out:
-                    continue
-                sites.append((x, y))
-                if len(sites) == beads.count:
-                    break
-            if len(sites) == beads.count:
-                break
+        pitch = lattice_pitch(self.scene)
+        sites = lattice_sites(self.scene, self._intruder_start())
         if len(sites) < beads.count:  # the scene checks make this unreachable; keep it loud
             raise RuntimeError(f"lattice holds {len(sites)} of {beads.count} beads")
         radii = beads.radius_m * (1 + beads.radius_spread * self.rng.uniform(-1.0, 1.0, beads.count))

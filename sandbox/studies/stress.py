@@ -20,7 +20,7 @@ from pathlib import Path
 from ..core.errors import InputError
 from ..core.outputs import clean_for_json, write_csv, write_json
 from ..core.progress import Progress
-from ..core.scene import load_scene, predicted_bed_height
+from ..core.scene import load_scene
 
 DT_VALUES = [1 / 250, 1 / 500, 1 / 1000, 1 / 2000, 1 / 4000, 1 / 8000]
 AXES = {
