@@ -82,7 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--list", action="store_true", help="name the cases")
     bench.add_argument("--quick", action="store_true", help="small versions (seconds), as the tests run them")
     bench.add_argument("--json", action="store_true", help="print one JSON object with every result")
-    bench.add_argument("--out", type=Path, help="results directory (default benchmarks/results)")
+    bench.add_argument("--out", type=Path, help="results directory (default benchmarks/results; with --quick a "
+                       "scratch directory, never the committed results)")
 
     stress = sub.add_parser("stress", help="stability map over dt x (Γ, mass ratio, restitution, iterations, beads)")
     stress.add_argument("--quick", action="store_true", help="a few cells only (seconds)")
@@ -349,61 +350,26 @@ def cmd_view(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from .studies.bench import CASES, DEFAULT_OUT, run_cases
+    from .studies.bench import CASES, default_out, describe, run_cases
 
     if args.list:
-        for name, fn in CASES.items():
-            print(f"{name:<16} {(fn.__doc__ or '').strip().splitlines()[0] if fn.__doc__ else ''}")
+        for name, module in CASES.items():
+            print(f"{name:<16} {module.__name__.rsplit('.', 1)[-1] + '.py':<19} {describe(name)}")
         return 0
     unknown = [n for n in args.names if n not in CASES]
     if unknown:
         raise InputError(f"sandbox bench: unknown case {', '.join(unknown)}; cases: {', '.join(CASES)}")
     _check_out_dir(args.out)
-    results = run_cases(args.names or list(CASES), args.quick, args.out or DEFAULT_OUT)
+    names = args.names or list(CASES)
+    out = args.out or default_out(args.quick)
+    results = run_cases(CASES, names, args.quick, out)
     if args.json:
         print(json.dumps(results))
         return 0
-    for name in args.names or list(CASES):
-        print(f"{name}: {bench_headline(name, results[name])}")
+    for name in names:
+        print(f"{name}: {CASES[name].headline(results[name])}")
+    print(f"results -> {out}")
     return 0
-
-
-def bench_headline(name: str, r: dict) -> str:
-    """One line per benchmark case for the terminal."""
-    if name == "validation":
-        return (f"free-fall order {r['free_fall']['order']:.3f}; bouncing disc: impacts within "
-                f"{r['bouncing_disc']['time_error_steps']:.2f} steps, velocities within "
-                f"{100 * r['bouncing_disc']['velocity_error']:.2f} %; column overlap "
-                f"{r['settled_column']['max_overlap_ratio']:.4f} r; elastic gas energy drift "
-                f"{100 * r['elastic_gas']['max_energy_drift']:.2f} %; passed: {r['passed']}")
-    if name == "overhead":
-        return f"overhead_ratio {r['overhead_ratio']:.3f} (target <= {r['target']})"
-    if name == "scaling":
-        return ", ".join(f"{row['discs']:.0f}: {row['us_per_disc_step']:.3f} us/disc-step, "
-                         f"{row['bytes_per_disc'] / 1024:.1f} KiB/disc" for row in r["rows"])
-    if name == "time-to-answer":
-        parts = []
-        for key in ("sandbox", "first_attempt_pymunk", "box2d_v3"):
-            v = r[key]
-            if "skipped" in v:
-                parts.append(f"{key}: skipped ({v['skipped']})")
-            else:
-                ratio = f", x{v['wall_time_over_sandbox']:.2f}" if "wall_time_over_sandbox" in v else ""
-                reached = "reached" if v["reached_target"] else "NOT reached"
-                velocity = f"{v['velocity_mm_s']:+.2f} mm/s" if v["velocity_mm_s"] is not None else "no velocity"
-                levels = ", ".join(f"±{100 * float(level):g} % at {t:.0f} s"
-                                   for level, t in v["wall_time_to_rel_ci95_s"].items())
-                parts.append(f"{key}: {v['wall_time_s']:.1f} s, {v['runs']} runs, {velocity}, {reached}{ratio} "
-                             f"({levels})")
-        return "; ".join(parts)
-    if name == "render":
-        return (f"{r['discs']} discs at 1280x720: {r['draw_ms_median']:.2f} ms per frame (median; target "
-                f"{r['draw_target_ms']} ms); MP4 export {r['mp4_export_wall_s']:.1f} s against {r['headless_wall_s']:.1f} s "
-                f"headless (x{r['export_over_headless']:.2f}; target x{r['export_target']})")
-    if name == "pareto":
-        best = {scene: rows[0] if rows else None for scene, rows in r["front"].items()}
-        return "; ".join(f"{scene}: {len(r['front'][scene])} settings on the front" for scene in best)
-    return ""
 
 
 def cmd_stress(args) -> int:

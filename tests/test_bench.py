@@ -5,8 +5,9 @@ import math
 
 import pytest
 
-from sandbox.studies.bench import CASES, exact_bounces
 from sandbox.cli import main
+from sandbox.studies.bench import CASES
+from sandbox.studies.bench.validation import exact_bounces
 
 
 @pytest.fixture(scope="module")
@@ -69,3 +70,22 @@ def test_unknown_case_prints_the_list(capsys):
     assert main(["bench", "nonsense"]) == 2
     err = capsys.readouterr().err
     assert "validation" in err and "pareto" in err and len(err.strip().splitlines()) == 1
+
+
+def test_quick_results_never_land_in_the_committed_results(tmp_path, monkeypatch, capsys):
+    from sandbox.studies.bench import DEFAULT_OUT, default_out
+
+    monkeypatch.chdir(tmp_path)
+    assert main(["bench", "validation", "--quick", "--out", str(DEFAULT_OUT)]) == 2
+    assert "committed results" in capsys.readouterr().err
+    assert not (tmp_path / DEFAULT_OUT).exists()
+    assert default_out(quick=True).resolve() != DEFAULT_OUT.resolve()
+
+
+def test_list_names_each_case_and_its_module(capsys):
+    assert main(["bench", "--list"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == len(CASES)
+    for line, (name, module) in zip(lines, CASES.items()):
+        assert line.split()[:2] == [name, module.__name__.rsplit(".", 1)[-1] + ".py"]
+        assert callable(module.run) and callable(module.headline)

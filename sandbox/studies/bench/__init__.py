@@ -1,1 +1,38 @@
-from .cases import CASES, DEFAULT_OUT, exact_bounces, run_cases  # noqa: F401
+"""Benchmarks as named cases, one module each; :mod:`.runner` runs them and writes the results.
+
+``sandbox bench [NAME ...] [--quick] [--json] [--out DIR]`` (``--list`` names the cases and their modules).
+
+====================  ===================================================================
+case (module)         what it measures
+====================  ===================================================================
+validation            errors against exact solutions: free fall, a disc bouncing on a
+                      vibrating plate, a settled column's overlap, an elastic gas's energy
+overhead              the sandbox's step loop (drive, tracker, guards) against bare
+                      ``space.step``
+scaling               µs per disc-step and memory per disc, 100 to 5000 discs
+pareto                intruder velocity error against wall time over solver settings
+time-to-answer        wall time to the heavy velocity ±10 %: the sandbox, a first-attempt
+(time_to_answer)      pymunk script and Box2D v3 (peers in :mod:`.baselines`)
+render                frame draw time and MP4 export cost
+====================  ===================================================================
+
+Each case module has ``NAME``, ``run(quick, out) -> dict`` and ``headline(result) -> str``.
+"""
+
+from __future__ import annotations
+
+from types import ModuleType
+
+from . import overhead, pareto, render, scaling, time_to_answer, validation
+from .runner import DEFAULT_OUT, QUICK_OUT, default_out, machine, median_time, run_cases
+
+CASES: dict[str, ModuleType] = {module.NAME: module for module in
+                                (validation, overhead, scaling, pareto, time_to_answer, render)}
+
+
+def describe(name: str) -> str:
+    """The case's one-line description: its module docstring's first line."""
+    return (CASES[name].__doc__ or "").strip().splitlines()[0]
+
+
+__all__ = ["CASES", "DEFAULT_OUT", "QUICK_OUT", "default_out", "describe", "machine", "median_time", "run_cases"]

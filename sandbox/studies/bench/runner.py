@@ -1,0 +1,79 @@
+"""The generic benchmark runner: the machine's description, a timer, and running cases into a results directory.
+
+A case is a module of this package with ``NAME`` (what ``sandbox bench`` calls it), ``run(quick,
+out) -> dict`` (JSON-able, tolerances stated as ``tolerance`` and ``passed`` where they apply) and
+``headline(result) -> str`` (one line for the terminal); its docstring's first line is its
+description. The runner adds the machine, the wall time and the ``quick`` flag, and writes
+``OUT/NAME.json`` (``NAME-quick.json`` for quick runs).
+
+Full runs write to ``benchmarks/results`` (committed, with the machine); quick runs, the
+seconds-long forms the tests use, write to a scratch directory so they can never overwrite those.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+from types import ModuleType
+
+from ...core.errors import InputError
+from ...core.outputs import clean_for_json, write_json
+
+DEFAULT_OUT = Path("benchmarks/results")
+QUICK_OUT = Path(tempfile.gettempdir()) / "sandbox-bench-quick"
+
+
+def default_out(quick: bool) -> Path:
+    """Where results go when no directory is given: the committed results, or a scratch directory for quick runs."""
+    return QUICK_OUT if quick else DEFAULT_OUT
+
+
+def machine() -> dict:
+    import numpy
+    import pymunk
+
+    cpu = platform.processor() or ""
+    try:
+        with open("/proc/cpuinfo") as handle:
+            for line in handle:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
+            "pymunk": pymunk.version, "numpy": numpy.__version__, "date": time.strftime("%Y-%m-%d")}
+
+
+def median_time(fn, repeats: int, warmup: int = 1) -> tuple[float, list[float]]:
+    """Median wall time of ``fn()`` over ``repeats`` calls after ``warmup`` untimed ones (s), and every time."""
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), times
+
+
+def run_cases(cases: dict[str, ModuleType], names: list[str], quick: bool, out: Path) -> dict:
+    """Run the named cases into ``out``; a quick run refuses the committed results directory."""
+    if quick and Path(out).resolve() == DEFAULT_OUT.resolve():
+        raise InputError(f"{out}: quick results never go into the committed results directory; "
+                         "allowed: another directory (the default is a scratch directory)")
+    out.mkdir(parents=True, exist_ok=True)
+    results = {"machine": machine(), "quick": quick}
+    for name in names:
+        start = time.perf_counter()
+        result = cases[name].run(quick, out)
+        result["case_wall_time_s"] = time.perf_counter() - start
+        result["machine"] = results["machine"]
+        result["quick"] = quick
+        write_json(out / f"{name}{'-quick' if quick else ''}.json", clean_for_json(result))
+        results[name] = result
+    return clean_for_json(results)
