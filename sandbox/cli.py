@@ -1,12 +1,19 @@
-"""Command line: ``sandbox list|fields|run|model|...``. Bad input exits 2, numerical trouble 3."""
+"""Command line: ``sandbox list|fields|run|model|...``. Bad input exits 2, numerical trouble 3.
+
+One client of the library (:mod:`sandbox.api`): it parses the flags, calls the library and says
+the library's :class:`InputError` in its own words (a bad argument named by its flag, a bad override
+by ``--set``), one line on stderr.
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 from .core.errors import EXIT_INPUT, EXIT_NUMERICAL, InputError, NumericalError
 
@@ -35,6 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("list", help="one line per shipped scene")
     fields = sub.add_parser("fields", help="every scene field with its default and what it accepts")
     fields.add_argument("--markdown", action="store_true", help="as the README's Markdown table")
+    fields.add_argument("--summary", action="store_true", help="the fields of a run's summary instead")
 
     run = sub.add_parser("run", help="shake a scene and measure the intruder's velocity")
     _add_scene_args(run)
@@ -115,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
         sys.stdout.flush()  # a closed pipe shows here, not as a message at interpreter exit
         return status
     except InputError as exc:
-        print(f"sandbox: error: {exc}", file=sys.stderr)
+        print(f"sandbox: error: {cli_message(exc)}", file=sys.stderr)
         return EXIT_INPUT
     except BrokenPipeError:
         # the reader left (`sandbox list | head -1`): stop quietly, as command-line tools do
@@ -124,6 +132,90 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("sandbox: interrupted", file=sys.stderr)
         return 130
+
+
+# ----------------------------------------------------------------------------- the library's errors, in flags
+def cli_message(exc: InputError, flags: dict[str, str] | None = None, overrides: dict[str, str] | None = None) -> str:
+    """The library's one-line message, with a bad argument named by its flag and a bad override by how it was given.
+
+    ``flags`` maps the library's argument names to flags (``{"seeds": "--seeds"}``); ``overrides`` maps
+    dotted fields to how this command set them (``--set FIELD`` unless said otherwise).
+    """
+    if exc.override and exc.source is not None:
+        given = (overrides or {}).get(exc.field, f"--set {exc.field}")
+        return f"{exc.source} ({given}): {exc.detail}"
+    if exc.source is None and exc.field in (flags or {}):
+        return f"{flags[exc.field]} {_shown(exc.value)}: {exc.detail}"
+    return str(exc)
+
+
+def _shown(value: Any) -> str:
+    if isinstance(value, (list, tuple)):
+        return ",".join(str(v) for v in value)
+    return str(value)
+
+
+@contextlib.contextmanager
+def _in_cli_words(flags: dict[str, str] | None = None, overrides: dict[str, str] | None = None):
+    try:
+        yield
+    except InputError as exc:
+        raise InputError(cli_message(exc, flags, overrides)) from None
+
+
+def parse_override(text: str, flag: str = "--set") -> tuple[str, Any]:
+    """``'beads.count=300'`` → ``('beads.count', 300)``. Values are TOML; bare words are strings."""
+    from .core.scene import parse_value
+
+    if "=" not in text:
+        raise InputError(f"{flag} {text}: expected dotted.path=value, e.g. {flag} intruder.density_ratio=0.2")
+    key, _, raw = text.partition("=")
+    key = key.strip()
+    if not key:
+        raise InputError(f"{flag} {text}: missing the dotted field before '='")
+    return key, parse_value(raw)
+
+
+def parse_overrides(items: list[str] | None) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, value = parse_override(item)
+        out[key] = value
+    return out
+
+
+def parse_list(option: str, text: str) -> list:
+    """``'0.2,0.5,2'`` → ``[0.2, 0.5, 2]`` (each item a TOML value or a bare word)."""
+    from .core.scene import parse_value
+
+    values = []
+    for item in text.split(","):
+        item = item.strip()
+        if not item:
+            raise InputError(f"{option} {text}: empty item; give comma-separated values, e.g. 0.2,0.5,2")
+        values.append(parse_value(item))
+    return values
+
+
+def parse_vary(items: list[str]) -> dict[str, list]:
+    vary: dict[str, list] = {}
+    for item in items:
+        if "=" not in item:
+            raise InputError(f"--vary {item}: expected dotted.path=v1,v2,..., e.g. --vary shaking.gamma=3,4.7")
+        key, _, values = item.partition("=")
+        vary[key.strip()] = parse_list(f"--vary {key.strip()}=", values)
+    return vary
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """``'1280x720'`` → ``(1280, 720)``: even sizes from 64x64 to 7680x4320 (what the encoders take)."""
+    try:
+        width, height = (int(part) for part in text.lower().split("x"))
+    except ValueError:
+        raise InputError(f"--size {text}: allowed: WIDTHxHEIGHT in pixels, e.g. 1280x720") from None
+    if width < 64 or height < 64 or width > 7680 or height > 4320 or width % 2 or height % 2:
+        raise InputError(f"--size {text}: allowed: even widths and heights from 64 to 7680x4320")
+    return width, height
 
 
 # ----------------------------------------------------------------------------- commands
@@ -136,6 +228,17 @@ def cmd_list(args) -> int:
 
 
 def cmd_fields(args) -> int:
+    if args.summary:
+        from .core.summary import summary_field_docs
+
+        if args.markdown:
+            print("| field | meaning |\n|---|---|")
+            for name, doc in summary_field_docs():
+                print(f"| `{name}` | {doc} |")
+            return 0
+        for name, doc in summary_field_docs():
+            print(f"{name:<32} {doc}")
+        return 0
     from .core.scene import field_docs
 
     if args.markdown:
@@ -149,7 +252,7 @@ def cmd_fields(args) -> int:
 
 
 def _load(args):
-    from .core.scene import load_scene, parse_overrides
+    from .core.scene import load_scene
 
     return load_scene(args.scene, parse_overrides(args.overrides))
 
@@ -160,26 +263,22 @@ def _check_out_dir(path: Path | None) -> None:
 
 
 def cmd_run(args) -> int:
-    from .core.experiment import Experiment
-    from .core.outputs import clean_for_json, write_csv, write_json
+    from .api import run
+    from .core.outputs import clean_for_json
 
     scene = _load(args)
-    _check_out_dir(args.out)
-    experiment = Experiment(scene)
     status = 0
-    try:
-        experiment.run(progress=not args.quiet)
-    except NumericalError as exc:
-        print(f"sandbox: numerical trouble in {scene.name}: {exc}", file=sys.stderr)
-        status = EXIT_NUMERICAL
-    summary = clean_for_json(experiment.summary())
-    if args.out is not None:
-        write_csv(args.out / "trajectory.csv", experiment.tracker.COLUMNS, experiment.tracker.rows())
-        write_json(args.out / "summary.json", summary)
+    with _in_cli_words({"out": "--out"}):
+        try:
+            summary = run(scene, out=args.out, progress=not args.quiet)
+        except NumericalError as exc:
+            print(f"sandbox: numerical trouble in {scene.name}: {exc}", file=sys.stderr)
+            summary = exc.summary
+            status = EXIT_NUMERICAL
     if args.json:
-        print(json.dumps(summary))
+        print(summary.to_json())
     else:
-        print(human_summary(summary))
+        print(human_summary(clean_for_json(summary.to_dict())))
     return status
 
 
@@ -211,17 +310,15 @@ def human_summary(s: dict) -> str:
     return "\n".join(lines)
 
 
+MODEL_FLAGS = {"gamma": "--gamma", "nu0_per_s": "--nu0", "density_ratio": "--ratio", "frequency_hz": "--frequency-hz"}
+
+
 def cmd_model(args) -> int:
-    import math
+    from .api import model
 
-    from .core import model
-
-    for name in ("gamma", "nu0", "frequency_hz"):
-        value = getattr(args, name)
-        if not (math.isfinite(value) and value > 0):
-            raise InputError(f"sandbox model: --{name.replace('_', '-')} = {value!r}: allowed: a finite number > 0")
     if args.fit is not None:
-        fit = _fit_from_csv(args.fit, args.gamma)
+        with _in_cli_words(MODEL_FLAGS):
+            fit = _fit_from_csv(args.fit, args.gamma)
         out = fit.to_dict()
         if args.json:
             print(json.dumps(out))
@@ -235,9 +332,8 @@ def cmd_model(args) -> int:
         return 0
     if args.ratio is None:
         raise InputError("sandbox model: --ratio is required (or --fit CSV)")
-    if not (math.isfinite(args.ratio) and args.ratio > 0):
-        raise InputError(f"sandbox model: --ratio = {args.ratio!r}: allowed: a finite number > 0")
-    p = model.predict(args.gamma, args.nu0, args.ratio, args.frequency_hz)
+    with _in_cli_words(MODEL_FLAGS):
+        p = model(args.ratio, gamma=args.gamma, nu0_per_s=args.nu0, frequency_hz=args.frequency_hz)
     if args.json:
         print(json.dumps(p.to_dict()))
     else:
@@ -251,7 +347,7 @@ def cmd_model(args) -> int:
 def _fit_from_csv(path: Path, gamma: float):
     import csv
 
-    from .core.model import fit_line
+    from .api import fit_line
 
     try:
         with open(path, newline="", encoding="utf-8") as handle:
@@ -274,7 +370,9 @@ def _fit_from_csv(path: Path, gamma: float):
     use_errors = all(e is not None and e > 0 for e in errors)
     try:
         return fit_line(ratios, velocities, errors if use_errors else None, gamma=gamma)
-    except ValueError as exc:
+    except InputError as exc:
+        if exc.field == "gamma":
+            raise
         raise InputError(f"{path}: {exc}") from None
 
 
@@ -287,7 +385,7 @@ def _positive(option: str, value: float | None) -> None:
 
 def _render_panels(args):
     """(scenes, labels) for `sandbox render`: the positional scenes, or --side panels of the first."""
-    from .core.scene import load_scene, parse_overrides
+    from .core.scene import load_scene
 
     common = parse_overrides(args.overrides)
     if not args.side:
@@ -306,7 +404,7 @@ def _render_panels(args):
 
 def cmd_render(args) -> int:
     from .core.experiment import Experiment
-    from .show.video import parse_size, render_video
+    from .show.video import render_video
 
     _positive("--fps", args.fps)
     _positive("--speed", args.speed)
@@ -330,8 +428,6 @@ def cmd_render(args) -> int:
 
 
 def cmd_view(args) -> int:
-    from .show.video import parse_size
-
     scene = _load(args)
     size = parse_size(args.size)
     _positive("--fps", args.fps)
@@ -378,7 +474,7 @@ def cmd_stress(args) -> int:
     _check_out_dir(args.out)
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers {args.workers}: allowed: an integer >= 1")
-    from .core.scene import load_scene, parse_overrides
+    from .core.scene import load_scene
 
     overrides = parse_overrides(args.overrides)
     load_scene("smoke", overrides)  # refuse a bad --set before any cell runs
@@ -392,34 +488,31 @@ def cmd_stress(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    import os
+    from .api import sweep
+    from .core.scene import load_scene
 
-    from .core.scene import load_scene, parse_overrides, resolve_scene_path
-    from .studies.sweep import parse_list, parse_vary, plan, run_sweep
-
-    overrides = parse_overrides(args.overrides)
-    base = load_scene(args.scene, overrides)
-    import tomllib
-
-    raw = tomllib.loads(resolve_scene_path(args.scene).read_text(encoding="utf-8"))
+    scene = load_scene(args.scene, parse_overrides(args.overrides))
     ratios = parse_list("--ratios", args.ratios)
     for ratio in ratios:
         if isinstance(ratio, bool) or not isinstance(ratio, (int, float)) or not (ratio > 0 and ratio < float("inf")):
             raise InputError(f"--ratios {args.ratios}: {ratio!r}: allowed: finite numbers > 0")
-    if args.workers is not None and args.workers < 1:
-        raise InputError(f"--workers {args.workers}: allowed: an integer >= 1")
-    tasks = plan(base, raw, [float(r) for r in ratios], args.seeds, parse_vary(args.vary), overrides)
-    _check_out_dir(args.out)
-    fit = run_sweep(tasks, args.out, workers=args.workers, dask_address=args.dask, progress=not args.quiet)
+    vary = parse_vary(args.vary)
+    flags = {"seeds": "--seeds", "workers": "--workers", "dask": "--dask", "out": "--out", "ratios": "--ratios"}
+    given = {"intruder.density_ratio": "--ratios", "seed": "--seeds", **{key: f"--vary {key}" for key in vary}}
+    with _in_cli_words(flags, given):
+        sweep(scene, ratios=[float(r) for r in ratios], seeds=args.seeds, vary=vary, workers=args.workers,
+              dask=args.dask, out=args.out, progress=not args.quiet)
+    fit = json.loads((args.out / "fit.json").read_text(encoding="utf-8"))
     runs = fit["sweep"]
     print(f"{runs['runs']} runs ({runs['ran_now']} now, {runs['wall_time_s']:.1f} s wall on {runs['executor']}) "
           f"-> {args.out}/results.csv, fit.json, comparison.png")
     for group in fit["groups"]:
         label = ", ".join(f"{k}={v}" for k, v in group["vary"].items()) or "all runs"
         if "slope_mm_s" in group:
-            print(f"{label}: v = {group['slope_mm_s']:.3g}·ρi/ρm {group['intercept_mm_s']:+.3g} mm/s, "
-                  f"R² = {group['r2']:.3f}, slope/(−intercept) = {group['slope_over_minus_intercept']:.3g}, "
-                  f"F = {group['F_mm_s']:.3g} ± {group['F_se_mm_s']:.2g} mm/s, ν0 = {group['nu0_per_s']:.4g} s⁻¹")
+            g = {k: float("nan") if v is None else v for k, v in group.items()}  # fit.json says null for NaN
+            print(f"{label}: v = {g['slope_mm_s']:.3g}·ρi/ρm {g['intercept_mm_s']:+.3g} mm/s, "
+                  f"R² = {g['r2']:.3f}, slope/(−intercept) = {g['slope_over_minus_intercept']:.3g}, "
+                  f"F = {g['F_mm_s']:.3g} ± {g['F_se_mm_s']:.2g} mm/s, ν0 = {g['nu0_per_s']:.4g} s⁻¹")
         else:
             print(f"{label}: {group.get('note', 'no fit')}")
     failed = sum(m["failed"] for g in fit["groups"] for m in g["per_ratio"])

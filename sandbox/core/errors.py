@@ -1,28 +1,57 @@
 """The two kinds of failure a user can meet, each with its own exit code.
 
-* :class:`InputError` (exit 2): the scene or the command line is wrong. Raised before
-  anything runs or is written; the message is one line naming where, what and what is allowed.
+* :class:`InputError` (exit 2): the scene or an argument is wrong. Raised before anything runs or
+  is written; the message is one line naming where, what and what is allowed, in the library's
+  words (scene fields and argument names, never command-line flags). ``field``, ``value`` and
+  ``allowed`` carry the parts, so a client such as the CLI can say it in its own words.
 * :class:`NumericalError` (exit 3): the integration broke at run time (NaN, discs escaping
-  the box, runaway overlap or energy). Raised by the guards; carries diagnostics.
+  the box, runaway overlap or energy). Raised by the guards; carries diagnostics, and the run's
+  :class:`~sandbox.core.summary.RunSummary` up to that point when :func:`sandbox.run` raised it.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 EXIT_INPUT = 2
 EXIT_NUMERICAL = 3
 
 
 class InputError(ValueError):
-    """Bad scene file, bad field value or bad option. The message is a single line."""
+    """Bad scene file, bad field value or bad argument. The message is a single line.
+
+    ``field``: the dotted scene field or the argument at fault (None when the error is about a file);
+    ``value``: what was given; ``allowed``: what would have been accepted; ``source``: the scene file;
+    ``override``: True when the bad value came from an override rather than the file; ``detail``: the
+    message after its "where" part (so a client can name the place its own way).
+    """
+
+    def __init__(self, message: str, *, field: str | None = None, value: Any = None, allowed: str | None = None,
+                 source: str | None = None, override: bool = False, detail: str | None = None):
+        super().__init__(message)
+        self.field = field
+        self.value = value
+        self.allowed = allowed
+        self.source = source
+        self.override = override
+        self.detail = detail if detail is not None else message
+
+
+def invalid(name: str, value: Any, allowed: str) -> InputError:
+    """``name = value: allowed: ...`` for a bad argument (not a scene field) of a library function."""
+    return InputError(f"{name} = {value!r}: allowed: {allowed}", field=name, value=value, allowed=allowed,
+                      detail=f"allowed: {allowed}")
 
 
 class NumericalError(RuntimeError):
     """A run-time guard tripped: the numbers can no longer be trusted.
 
     ``diagnostics`` is a JSON-serialisable dict (which guard, when, the offending values,
-    the setting to change) that the run writes into its summary.
+    the setting to change) that the run writes into its summary; ``summary`` is the run's
+    :class:`~sandbox.core.summary.RunSummary` when :func:`sandbox.run` raised it (else None).
     """
 
     def __init__(self, message: str, diagnostics: dict | None = None):
         super().__init__(message)
         self.diagnostics = diagnostics or {}
+        self.summary = None

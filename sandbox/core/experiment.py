@@ -20,6 +20,7 @@ from .guards import Guards
 from .model import predict
 from .progress import Progress
 from .scene import Scene
+from .summary import RunSummary, Trajectory
 from .tracker import IntruderTracker, direction
 from .world import World
 
@@ -91,8 +92,9 @@ class Experiment:
     def run(self, progress: bool = False) -> dict:
         """Shake until the intruder reaches surface or floor, the precision goal or the duration.
 
-        Returns :meth:`summary`. A tripped guard raises :class:`NumericalError`; :meth:`summary`
-        then still describes the run up to that point.
+        Returns :meth:`summary` (a dict; :meth:`result` is the same as a :class:`RunSummary`). A
+        tripped guard raises :class:`NumericalError`; :meth:`summary` then still describes the run
+        up to that point.
         """
         bar = Progress(self.scene.duration_s, f"run {self.scene.name}", enabled=progress)
         start = time.perf_counter()
@@ -118,7 +120,15 @@ class Experiment:
         return hashlib.sha256(rows.tobytes()).hexdigest()
 
     def summary(self) -> dict:
-        """The run's results, every velocity in mm/s (see README, "What the output means")."""
+        """The run's results as a dict: ``self.result().to_dict()`` (see README, "What the output means")."""
+        return self.result().to_dict()
+
+    def trajectory(self) -> Trajectory:
+        """The strobe samples so far."""
+        return Trajectory.from_rows(self.tracker.rows())
+
+    def result(self) -> RunSummary:
+        """The run's results (so far), every velocity in mm/s, with its trajectory."""
         scene, world = self.scene, self.world
         estimate = self.tracker.estimate()
         prediction = self.model_prediction()
@@ -128,50 +138,49 @@ class Experiment:
         def mm(value):
             return None if value is None else 1e3 * value
 
-        summary = {
-            "scene": scene.name,
-            "scene_hash": scene.content_hash,
-            "seed": scene.seed,
-            "status": "numerical_error" if self.error else "ok",
-            "stop_reason": self.stop_reason or "running",
-            "density_ratio": world.density_ratio,
-            "gamma": world.drive.gamma,
-            "frequency_hz": scene.shaking.frequency_hz,
-            "amplitude_m": scene.shaking.amplitude_m,
-            "waveform": scene.shaking.waveform,
-            "frame": scene.solver.frame,
-            "velocity_mm_s": mm(estimate.velocity_m_s) if estimate else None,
-            "velocity_se_mm_s": mm(estimate.se_m_s) if estimate else None,
-            "velocity_ci95_mm_s": mm(estimate.ci95_m_s) if estimate else None,
-            "direction": direction(estimate, self.stop_reason),
-            "transit_velocity_mm_s": mm(self.tracker.transit_velocity()),
-            "samples_used": estimate.samples if estimate else int(sum(self.tracker.in_window)),
-            "samples": len(self.tracker.times),
-            "model_velocity_mm_s": prediction.velocity_mm_s,
-            "model_integrated_velocity_mm_s": prediction.integrated_velocity_mm_s,
-            "model_F_mm_s": prediction.F_mm_s,
-            "model_nu0_per_s": scene.model.nu0_per_s,
-            "model_note": prediction.note,
-            "sim_time_s": sim_time,
-            "wall_time_s": wall,
-            "settle_wall_time_s": self.build_wall_time_s,
-            "realtime_factor": sim_time / self.shake_wall_time_s if self.shake_wall_time_s > 0 else None,
-            "steps": world.step_count,
-            "dt_s": world.dt,
-            "substeps": world.substeps,
-            "beads": len(world.beads),
-            "escaped": self.guards.escaped,
-            "max_overlap_ratio": self.guards.max_overlap_ratio,
-            "max_energy_ratio": self.guards.max_energy_ratio,
-            "bed_height_m": world.bed_height_m,
-            "packing_fraction": world.packing_fraction,
-            "bulk_density_kg_m3": world.bulk_density_kg_m3,
-            "intruder_start_height_m": self.tracker.y[0] if self.tracker.y else None,
-            "intruder_end_height_m": self.tracker.y[-1] if self.tracker.y else None,
-            "trajectory_sha256": self.trajectory_sha256(),
-            "sandbox_version": __version__,
-        }
-        if self.error is not None:
-            summary["error"] = str(self.error)
-            summary["diagnostics"] = self.error.diagnostics
-        return summary
+        return RunSummary(
+            scene=scene.name,
+            scene_hash=scene.content_hash,
+            seed=scene.seed,
+            status="numerical_error" if self.error else "ok",
+            stop_reason=self.stop_reason or "running",
+            density_ratio=world.density_ratio,
+            gamma=world.drive.gamma,
+            frequency_hz=scene.shaking.frequency_hz,
+            amplitude_m=scene.shaking.amplitude_m,
+            waveform=scene.shaking.waveform,
+            frame=scene.solver.frame,
+            velocity_mm_s=mm(estimate.velocity_m_s) if estimate else None,
+            velocity_se_mm_s=mm(estimate.se_m_s) if estimate else None,
+            velocity_ci95_mm_s=mm(estimate.ci95_m_s) if estimate else None,
+            direction=direction(estimate, self.stop_reason),
+            transit_velocity_mm_s=mm(self.tracker.transit_velocity()),
+            samples_used=estimate.samples if estimate else int(sum(self.tracker.in_window)),
+            samples=len(self.tracker.times),
+            model_velocity_mm_s=prediction.velocity_mm_s,
+            model_integrated_velocity_mm_s=prediction.integrated_velocity_mm_s,
+            model_F_mm_s=prediction.F_mm_s,
+            model_nu0_per_s=scene.model.nu0_per_s,
+            model_note=prediction.note,
+            sim_time_s=sim_time,
+            wall_time_s=wall,
+            settle_wall_time_s=self.build_wall_time_s,
+            realtime_factor=sim_time / self.shake_wall_time_s if self.shake_wall_time_s > 0 else None,
+            steps=world.step_count,
+            dt_s=world.dt,
+            substeps=world.substeps,
+            beads=len(world.beads),
+            escaped=self.guards.escaped,
+            max_overlap_ratio=self.guards.max_overlap_ratio,
+            max_energy_ratio=self.guards.max_energy_ratio,
+            bed_height_m=world.bed_height_m,
+            packing_fraction=world.packing_fraction,
+            bulk_density_kg_m3=world.bulk_density_kg_m3,
+            intruder_start_height_m=self.tracker.y[0] if self.tracker.y else None,
+            intruder_end_height_m=self.tracker.y[-1] if self.tracker.y else None,
+            trajectory_sha256=self.trajectory_sha256(),
+            sandbox_version=__version__,
+            error=str(self.error) if self.error is not None else None,
+            diagnostics=self.error.diagnostics if self.error is not None else None,
+            trajectory=self.trajectory(),
+        )

@@ -1,11 +1,12 @@
 """Scenes as data: TOML files validated completely at load into frozen dataclasses.
 
 A scene file sets only what differs from the defaults below; every field is SI (the unit is
-in its name) or dimensionless. ``load_scene(name_or_path, overrides)`` is the only way in:
-it reads the file, applies ``--set dotted.path=value`` overrides, validates every field and
-the relations between them, and returns a :class:`Scene`. Any problem raises
-:class:`~sandbox.errors.InputError` with one line: the file, the dotted field, the value and
-what is allowed.
+in its name) or dimensionless. ``load_scene(name_or_path, overrides)`` reads a file,
+``scene_from_dict(table, overrides=...)`` takes the same table built in code; both apply the
+dotted-path overrides (``{"intruder.density_ratio": 0.2}``), validate every field and the
+relations between them, and return a :class:`Scene`. Any problem raises
+:class:`~sandbox.core.errors.InputError` with one line: the file, the dotted field, the value and
+what is allowed. The bed's geometry the relations check lives in :mod:`sandbox.core.geometry`.
 
 Example scene (``scenes/smoke.toml``)::
 
@@ -267,6 +268,10 @@ class Scene:
     guards: Guards
     model: Model
     gas: Gas
+    # What the scene was built from (the table as given, and the overrides applied to it), so a sweep can
+    # rebuild it with more overrides in a worker that has no scene file. Not part of its physics or equality.
+    table: dict = field(default_factory=dict, compare=False, repr=False)
+    overrides: dict = field(default_factory=dict, compare=False, repr=False)
 
     def to_dict(self) -> dict:
         """Every physical field (not name/source): what :attr:`content_hash` covers."""
@@ -334,34 +339,29 @@ def resolve_scene_path(name_or_path: str) -> Path:
     return scenes[name_or_path]
 
 
-def parse_override(text: str) -> tuple[str, Any]:
-    """``'beads.count=300'`` → ``('beads.count', 300)``. Values are TOML; bare words are strings."""
-    if "=" not in text:
-        raise InputError(f"--set {text}: expected dotted.path=value, e.g. --set intruder.density_ratio=0.2")
-    key, _, raw = text.partition("=")
-    key, raw = key.strip(), raw.strip()
-    if not key:
-        raise InputError(f"--set {text}: missing the dotted field before '='")
-    if raw.lower() in ("nan", "+nan", "-nan", "inf", "+inf", "-inf"):
-        return key, float(raw)
+def parse_value(text: str) -> Any:
+    """A field value written as text (an override typed by a user): TOML, or a bare word as a string.
+
+    ``'300'`` → 300, ``'0.2'`` → 0.2, ``'"tap"'`` and ``'tap'`` → ``'tap'``, ``'nan'`` → nan (refused later
+    by the field's check, with the field's own message).
+    """
+    text = text.strip()
+    if text.lower() in ("nan", "+nan", "-nan", "inf", "+inf", "-inf"):
+        return float(text)
     try:
-        value = tomllib.loads(f"v = {raw}")["v"]
+        return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
-        value = raw  # a bare word such as `tap` or `lab`
-    return key, value
+        return text  # a bare word such as `tap` or `lab`
 
 
-def parse_overrides(items: list[str] | None) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for item in items or []:
-        key, value = parse_override(item)
-        out[key] = value
-    return out
+def load_scene(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scene:
+    """Read, override and validate a scene given by shipped name or TOML path.
 
-
-def load_scene(name_or_path: str, overrides: dict[str, Any] | None = None) -> Scene:
-    """Read, override and validate a scene given by shipped name or TOML path."""
-    path = resolve_scene_path(name_or_path)
+    ``overrides`` maps dotted fields to values, e.g. ``{"intruder.density_ratio": 0.2, "seed": 3}``;
+    they are validated exactly like the file. Raises :class:`InputError` naming the file, the field,
+    the value and what is allowed.
+    """
+    path = resolve_scene_path(str(name_or_path))
     try:
         text = path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
@@ -374,10 +374,12 @@ def load_scene(name_or_path: str, overrides: dict[str, Any] | None = None) -> Sc
 
 
 def _fail(source: str, dotted: str, value: Any, allowed: str, via_override: bool) -> InputError:
-    where = f"{source} (--set {dotted})" if via_override else source
+    where = f"{source} (override {dotted})" if via_override else source
     shown = "(absent)" if value is _ABSENT else _show(value)
     what = allowed if allowed.startswith("unknown field") else f"allowed: {allowed}"
-    return InputError(f"{where}: {dotted} = {shown}: {what}")
+    detail = f"{dotted} = {shown}: {what}"
+    return InputError(f"{where}: {detail}", field=dotted, value=None if value is _ABSENT else value, allowed=allowed,
+                      source=source, override=via_override, detail=detail)
 
 
 _ABSENT = object()
@@ -443,9 +445,14 @@ def _suggest(dotted: str) -> str:
 
 def scene_from_dict(raw: dict, source: str = "<scene>", name: str = "scene",
                     overrides: dict[str, Any] | None = None) -> Scene:
-    """Validate a parsed scene table (plus overrides) into a :class:`Scene`."""
-    raw = json.loads(json.dumps(raw, default=str)) if raw else {}  # private deep copy
-    overrides = overrides or {}
+    """Validate a parsed scene table (plus overrides) into a :class:`Scene`.
+
+    ``raw`` is what a TOML file holds, e.g. ``{"duration_s": 3.0, "beads": {"count": 120}}``: only what
+    differs from the defaults. This is how to build a scene in code.
+    """
+    given = json.loads(json.dumps(raw, default=str)) if raw else {}  # private deep copies
+    raw = json.loads(json.dumps(given))
+    overrides = dict(overrides or {})
     _apply_overrides(raw, overrides, source)
     over = set(overrides)
 
@@ -482,7 +489,7 @@ def scene_from_dict(raw: dict, source: str = "<scene>", name: str = "scene",
         sections[section] = cls(**kwargs)
 
     sections["shaking"] = _resolve_shaking(sections["shaking"], raw.get("shaking", {}), source, over)
-    scene = Scene(name=name, source=source, **values, **sections)
+    scene = Scene(name=name, source=source, **values, **sections, table=given, overrides=overrides)
     _check_relations(scene, source, over)
     return scene
 

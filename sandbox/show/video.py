@@ -18,7 +18,7 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 import pygame  # noqa: E402
 
-from ..core.errors import InputError, NumericalError  # noqa: E402
+from ..core.errors import NumericalError  # noqa: E402
 from ..core.experiment import Experiment  # noqa: E402
 from ..core.progress import Progress  # noqa: E402
 from .render import Renderer, frame_bytes  # noqa: E402
@@ -70,16 +70,6 @@ class FrameSink:
                 os.replace(self.partial, self.out)
             elif self.partial.exists():
                 self.partial.unlink()
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    try:
-        width, height = (int(part) for part in text.lower().split("x"))
-    except ValueError:
-        raise InputError(f"--size {text}: allowed: WIDTHxHEIGHT in pixels, e.g. 1280x720") from None
-    if width < 64 or height < 64 or width > 7680 or height > 4320 or width % 2 or height % 2:
-        raise InputError(f"--size {text}: allowed: even widths and heights from 64 to 7680x4320")
-    return width, height
 
 
 def render_video(experiments: list[Experiment], labels: list[str], out: Path, fps: float = 30.0,

@@ -69,7 +69,7 @@ def exact_bounces(amplitude: float, omega: float, restitution: float, radius: fl
     while len(out) < impacts:
         start = t
 
-        def gap(tt):
+        def gap(tt, y=y, v=v, start=start):  # this flight's start, bound now
             return y + v * (tt - start) - 0.5 * g * (tt - start) ** 2 - radius - plate(tt)
 
         a = start + 1e-7

@@ -1,0 +1,117 @@
+"""The front door: one function per job, results as frozen dataclasses, errors in the library's words.
+
+>>> import sandbox as sb
+>>> scene = sb.load_scene("smoke", {"duration_s": 1.0})
+>>> summary = sb.run(scene)
+>>> summary.direction in ("rise", "sink", "still")
+True
+>>> round(sb.model(density_ratio=5.0).F_mm_s, 2)           # the paper's F at Γ = 4.7, ν0 = 840 s⁻¹
+12.03
+
+``sandbox`` (the command line) is one client of these functions: it parses its flags, calls them and
+maps their :class:`InputError` / :class:`NumericalError` to its messages and exit codes (2 and 3).
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from collections.abc import Sequence
+from pathlib import Path
+
+from .core.errors import InputError, NumericalError, invalid
+from .core.model import LineFit, ModelPrediction, predict
+from .core.model import fit_line as _fit_line
+from .core.outputs import clean_for_json, write_csv, write_json
+from .core.scene import Scene, load_scene
+from .core.summary import RunSummary, Trajectory
+from .studies.sweep import sweep
+
+__all__ = ["fit_line", "load_scene", "model", "run", "sweep"]
+
+
+def run(scene: Scene | str | Path, *, out: str | Path | None = None, progress: bool = False) -> RunSummary:
+    """Shake ``scene`` and measure the intruder until its answer is known; returns the :class:`RunSummary`.
+
+    ``scene``: a :class:`Scene` (from :func:`load_scene` or :func:`scene_from_dict`), a shipped scene's
+    name or a TOML path. The run stops when the intruder has reached the surface or the floor, its
+    velocity is known to ``tracker.stop_rel_ci95``, or after ``duration_s``. ``out``: a directory
+    for ``summary.json`` (the summary's :meth:`~RunSummary.to_dict`) and ``trajectory.csv`` (one row
+    per strobe sample); without it nothing is written. ``progress``: a bar on stderr (terminal only).
+
+    A tripped guard (NaN, escaped discs, runaway overlap or energy) raises :class:`NumericalError`,
+    after ``out`` was written; its ``summary`` attribute holds the run up to that point.
+    """
+    from .core.experiment import Experiment
+
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene)
+    if out is not None:
+        out = Path(out)
+        if out.exists() and not out.is_dir():
+            raise InputError(f"out = {str(out)!r}: exists and is not a directory", field="out", value=str(out),
+                             detail="exists and is not a directory")
+    experiment = Experiment(scene)
+    error = None
+    try:
+        experiment.run(progress=progress)
+    except NumericalError as exc:
+        error = exc
+    summary = experiment.result()
+    if out is not None:
+        write_csv(out / "trajectory.csv", list(Trajectory.COLUMNS), summary.trajectory.rows())
+        write_json(out / "summary.json", clean_for_json(summary.to_dict()))
+    if error is not None:
+        error.summary = summary
+        raise error
+    return summary
+
+
+def _positive(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (math.isfinite(value) and value > 0):
+        raise invalid(name, value, "a finite number > 0")
+    return float(value)
+
+
+def model(density_ratio: float | None = None, *, gamma: float | None = None, nu0_per_s: float | None = None,
+          frequency_hz: float | None = None, scene: Scene | None = None) -> ModelPrediction:
+    """The paper's reverse-buoyancy model for one drive and density ratio ρi/ρm.
+
+    Unset values come from ``scene`` when one is given (its Γ, ``model.nu0_per_s``, frequency and
+    ``intruder.density_ratio``), else from the paper: Γ = 4.7, ν0 = 840 s⁻¹, 11.7 Hz (``density_ratio``
+    is then required). Returns the closed form v = F(ρi/ρm − 1), F = g/(π ν0)(tan α − α),
+    α = arccos(1/Γ), and the cycle-by-cycle integration of its equation (1); velocities in mm/s.
+
+    Gutiérrez, Pozo, Reyes, Paredes, Drake, Ott, "Simple model for reverse buoyancy in a vibrated
+    granular system", arXiv:cond-mat/0211116.
+    """
+    if scene is not None:
+        gamma = scene.shaking.gamma if gamma is None else gamma
+        nu0_per_s = scene.model.nu0_per_s if nu0_per_s is None else nu0_per_s
+        frequency_hz = scene.shaking.frequency_hz if frequency_hz is None else frequency_hz
+        density_ratio = scene.intruder.density_ratio if density_ratio is None else density_ratio
+    if density_ratio is None:
+        raise InputError("density_ratio: required (or give a scene)", field="density_ratio",
+                         detail="required")
+    return predict(_positive("gamma", 4.7 if gamma is None else gamma),
+                   _positive("nu0_per_s", 840.0 if nu0_per_s is None else nu0_per_s),
+                   _positive("density_ratio", density_ratio),
+                   _positive("frequency_hz", 11.7 if frequency_hz is None else frequency_hz))
+
+
+def fit_line(ratios: Sequence[float], velocities: Sequence[float], errors: Sequence[float] | None = None, *,
+             gamma: float = 4.7) -> LineFit:
+    """Fit measured (ρi/ρm, v in mm/s) points to the model's line v = slope·ρi/ρm + intercept.
+
+    ``errors``: standard errors of the velocities (mm/s) to weight by 1/se² (default: unweighted).
+    ``gamma``: the Γ the points were measured at, to turn the fitted F into ν0. The model says
+    slope = −intercept = F; :class:`LineFit` has both fits, R², slope/(−intercept) and ν0, each with
+    its standard error. Raises :class:`InputError` for fewer than two distinct ratios or bad errors.
+    """
+    _positive("gamma", gamma)
+    try:
+        return _fit_line(ratios, velocities, errors, gamma=float(gamma))
+    except InputError:
+        raise
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
