@@ -1,4 +1,7 @@
-"""The reverse-buoyancy model of Gutiérrez et al. (see ../shared/seed/reverse-buoyancy-paper.tex).
+"""The reverse-buoyancy model of Gutiérrez, Pozo, Reyes, Paredes, Drake and Ott.
+
+G. Gutiérrez, O. Pozo, L. I. Reyes, R. Paredes V., J. F. Drake and E. Ott, "Simple model for reverse
+buoyancy in a vibrated granular system", arXiv:cond-mat/0211116.
 
 In the container frame, during the *active* part of each cycle (Γ cos ωt > 1) the bed is a
 fluid and the intruder obeys the paper's equation (1)::
