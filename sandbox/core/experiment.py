@@ -1,6 +1,6 @@
 """An experiment: a world, the tracker that measures it, the guards that watch it, the model beside it.
 
-:class:`Experiment` advances its :class:`~sandbox.world.World` and, at each strobe step (once per
+:class:`Experiment` advances its :class:`~sandbox.core.world.World` and, at each strobe step (once per
 drive cycle at the tracker's phase), samples the intruder and the surface and runs the guards.
 ``sandbox run`` drives it to the end with :meth:`Experiment.run`; the renderer and the viewer
 drive it frame by frame with :meth:`Experiment.advance_to`, so all of them measure the same way.

@@ -1,6 +1,6 @@
 """Drawing an experiment with pygame: an adapter around the world (the core never imports pygame).
 
-:class:`Renderer` paints one :class:`~sandbox.experiment.Experiment` into a rectangle of a pygame
+:class:`Renderer` paints one :class:`~sandbox.core.experiment.Experiment` into a rectangle of a pygame
 ``Surface``: the box (moving in the lab view, fixed in the container view), the beads coloured in
 horizontal bands by their height when shaking started (so convection and mixing show), the
 intruder highlighted with an optional trail, a HUD (time, drive phase, Γ, ρi/ρm, measured velocity

@@ -1,4 +1,4 @@
-"""Headless video: frames drawn by :mod:`sandbox.render` streamed to ffmpeg (imageio-ffmpeg) or to PNGs.
+"""Headless video: frames drawn by :mod:`sandbox.show.render` streamed to ffmpeg (imageio-ffmpeg) or to PNGs.
 
 ``render_video(scenes, out, fps, size, speed, view)`` shakes one or more experiments side by side
 and writes frame k at simulation time ``k·speed/fps`` (its step index computed from k, so frame
