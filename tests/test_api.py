@@ -84,6 +84,14 @@ def test_sweep_in_memory_gives_the_numbers_of_the_cli_sweep_and_resumes_from_its
         assert {k: v for k, v in fresh.to_dict().items() if k not in TIMING} == \
             {k: v for k, v in recorded.to_dict().items() if k not in TIMING}
         assert (recorded.trajectory.intruder_y_m == fresh.trajectory.intruder_y_m).all()
+    # a directory written before summaries/ existed (the committed studies): read back from results.csv
+    for path in (out / "summaries").glob("*.json"):
+        path.unlink()
+    old = sb.sweep(scene, ratios=[0.5, 3], seeds=2, out=out)
+    for fresh, recorded in zip(runs, old):
+        assert recorded.velocity_mm_s == fresh.velocity_mm_s and recorded.samples_used == fresh.samples_used
+        assert recorded.trajectory_sha256 == fresh.trajectory_sha256 and recorded.status == "ok"
+        assert recorded.bed_height_m is None  # not a results.csv column
 
 
 def test_a_scene_built_in_code_sweeps_without_a_file():
