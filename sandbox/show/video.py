@@ -1,4 +1,4 @@
-"""Headless video: frames drawn by :mod:`sandbox.render` streamed to ffmpeg (imageio-ffmpeg) or to PNGs.
+"""Headless video: frames drawn by :mod:`sandbox.show.render` streamed to ffmpeg (imageio-ffmpeg) or to PNGs.
 
 ``render_video(scenes, out, fps, size, speed, view)`` shakes one or more experiments side by side
 and writes frame k at simulation time ``k·speed/fps`` (its step index computed from k, so frame
@@ -18,9 +18,9 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 import pygame  # noqa: E402
 
-from .errors import InputError, NumericalError  # noqa: E402
-from .experiment import Experiment  # noqa: E402
-from .progress import Progress  # noqa: E402
+from ..core.errors import NumericalError  # noqa: E402
+from ..core.experiment import Experiment  # noqa: E402
+from ..core.progress import Progress  # noqa: E402
 from .render import Renderer, frame_bytes  # noqa: E402
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
@@ -70,16 +70,6 @@ class FrameSink:
                 os.replace(self.partial, self.out)
             elif self.partial.exists():
                 self.partial.unlink()
-
-
-def parse_size(text: str) -> tuple[int, int]:
-    try:
-        width, height = (int(part) for part in text.lower().split("x"))
-    except ValueError:
-        raise InputError(f"--size {text}: allowed: WIDTHxHEIGHT in pixels, e.g. 1280x720") from None
-    if width < 64 or height < 64 or width > 7680 or height > 4320 or width % 2 or height % 2:
-        raise InputError(f"--size {text}: allowed: even widths and heights from 64 to 7680x4320")
-    return width, height
 
 
 def render_video(experiments: list[Experiment], labels: list[str], out: Path, fps: float = 30.0,
