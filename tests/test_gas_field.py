@@ -1,6 +1,5 @@
 """The resolved gas field (gas.model = "field") against exact solutions and conservation laws."""
 
-import dataclasses
 import math
 
 import numpy as np

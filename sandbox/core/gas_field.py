@@ -207,7 +207,7 @@ def field_update(state, bead_rows, bead_area, intruder_row, ipx, ipy, ipt_area, 
     """
     ny, nx = p.shape
     n = nx * ny
-    h, width, depth, rho_s = params[0], params[1], params[2], params[3]
+    h, depth, rho_s = params[0], params[2], params[3]  # params[1]: the box width
     phi0, eps0, k_scale, k_floor = params[4], params[5], params[6], params[7]
     mu, p0, dt, compressible = params[8], params[9], params[10], params[11]
     displaced_factor, drag_factor = params[12], params[13]
