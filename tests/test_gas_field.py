@@ -168,7 +168,7 @@ def test_an_impermeable_disc_feels_twice_the_displaced_volume_force_and_the_darc
     assert _resolved_force(radius, 0.0005, moving=speed) / (-volume * speed * MU / k0) == pytest.approx(1.0, rel=0.10)
     # the model on its coarse grid: equation (2) from the far field and the medium around the disc
     spacing = 0.0015
-    intruder = (WIDTH / 2, BED / 2, radius)
+    intruder = (WIDTH / 2, BED / 2, radius)  # the default intruder_shape: disc
     for cell in (1.5, 2.0):
         field, state = _field(_square_packing(WIDTH, BED, spacing, hole=intruder), spacing, intruder,
                               compressible=False, permeability_m2=k0, cell_bead_diameters=cell)

@@ -91,7 +91,7 @@ class Experiment:
         x, y = positions[-1]
         beads = positions[:-1]
         self.tracker.add(self.cycle, world.time_s, float(x), float(y), world.surface_height(beads),
-                         world.base_height(beads))
+                         world.base_height(beads), world.dense_surface_height(positions))
         self.cycle += 1
         self.next_strobe_step = self._strobe_step(self.cycle)
 
@@ -184,6 +184,8 @@ class Experiment:
             bulk_density_kg_m3=world.bulk_density_kg_m3,
             intruder_start_height_m=self.tracker.y[0] if self.tracker.y else None,
             intruder_end_height_m=self.tracker.y[-1] if self.tracker.y else None,
+            surface_top_beads_m=self.tracker.surface[-1] if self.tracker.surface else None,
+            surface_solid_fraction_m=self.tracker.dense_surface[-1] if self.tracker.dense_surface else None,
             trajectory_sha256=self.trajectory_sha256(),
             sandbox_version=__version__,
             **gas_summary(world.gas),

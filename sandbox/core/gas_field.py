@@ -88,8 +88,12 @@ MIN_POROSITY = 0.26  # densest packing of spheres: no real bed is denser
 MAX_POROSITY = 0.95  # beyond, the "bed" is air with a few grains; k is then large enough that p ≈ 0
 REGULARISING_AREA = 0.5  # face velocity ΣAv / max(ΣA, 0.5 φ0 h²): tends to the solid flux where dilute
 INTRUDER_POINTS = 128
-DISPLACED_VOLUME_FACTOR = 2.0  # equation (2): an impermeable disc feels 2 V (−G); a 3D sphere 1.5
-DRAG_FACTOR = 1.0  # equation (2): the Darcy drag V U/K of the gas the intruder displaces
+# equation (2) by the intruder's shape: (displaced-volume factor, Darcy-drag factor). A disc (2D) feels
+# 2 V(−G) − (V/K) U; a sphere (3D potential flow, p = (G r + B/r²) cos θ) feels 1.5 V(−G) − (V/2K) U.
+INTRUDER_SHAPES = {"disc": (2.0, 1.0), "sphere": (1.5, 0.5)}
+import os as _os  # SCRATCH-ONLY
+if _os.environ.get("SANDBOX_SCRATCH_DISC"):
+    INTRUDER_SHAPES["disc"] = tuple(float(v) for v in _os.environ["SANDBOX_SCRATCH_DISC"].split(","))
 ANNULUS_RADIUS = 2.0  # beads within this many intruder radii of its centre share its correction
 
 
@@ -479,7 +483,7 @@ class GasField:
         k_scale = self.k0 * (1 - eps0) ** 2 / eps0**3  # k(ε) = k_scale ε³/(1 − ε)²
         self.params = np.array([self.h, width_m, depth_m, bead_density_kg_m3, packing_fraction, eps0, k_scale,
                                 1e-4 * self.k0, spec.viscosity_pa_s, spec.pressure_pa, dt_s,
-                                1.0 if spec.compressible else 0.0, DISPLACED_VOLUME_FACTOR, DRAG_FACTOR])
+                                1.0 if spec.compressible else 0.0, *INTRUDER_SHAPES[spec.intruder_shape]])
         self.p = np.zeros((self.ny, self.nx))
         self.bead_rows = np.ascontiguousarray(bead_rows, dtype=np.int64)
         self.bead_area = np.ascontiguousarray(math.pi * np.asarray(bead_radii) ** 2, dtype=np.float64)

@@ -236,6 +236,9 @@ class Gas:
     cell_bead_diameters: float = param(1.5, Check("float", ge=0.5, le=20),
                                        "field: grid cell size in mean bead diameters")
     headroom_m: float = param(0.05, POSITIVE, "field: the grid reaches this far above the settled bed (p = 0 there)")
+    intruder_shape: str = param("disc", Check("str", choices=("disc", "sphere")),
+                                "field: the gas force on the impermeable intruder, 2 V(−∇p) and the Darcy drag V μ U/k "
+                                "of a disc (2D), or 1.5 V(−∇p) and V μ U/(2k) of a sphere (3D)")
 
 
 SECTIONS: dict[str, type] = {

@@ -43,16 +43,23 @@ class Trajectory:
     surface_y_m: np.ndarray
     base_y_m: np.ndarray
     in_window: np.ndarray
+    dense_surface_y_m: np.ndarray
 
-    COLUMNS = ("cycle", "time_s", "intruder_x_m", "intruder_y_m", "surface_y_m", "base_y_m", "in_window")
+    COLUMNS = ("cycle", "time_s", "intruder_x_m", "intruder_y_m", "surface_y_m", "base_y_m", "in_window",
+               "dense_surface_y_m")
 
     @classmethod
     def from_rows(cls, rows) -> Trajectory:
-        """From rows in :attr:`COLUMNS` order (the tracker's, or a ``trajectory.csv`` read as numbers)."""
-        table = np.asarray([[float(v) for v in row] for row in rows], dtype=np.float64).reshape(-1, len(cls.COLUMNS))
+        """From rows in :attr:`COLUMNS` order (the tracker's, or a ``trajectory.csv`` read as numbers).
+
+        Files written before ``dense_surface_y_m`` existed (seven columns) read with it NaN.
+        """
+        rows = [[float(v) for v in row] for row in rows]
+        rows = [row + [float("nan")] if len(row) == len(cls.COLUMNS) - 1 else row for row in rows]
+        table = np.asarray(rows, dtype=np.float64).reshape(-1, len(cls.COLUMNS))
         return cls(cycle=table[:, 0].astype(np.int64), time_s=table[:, 1], intruder_x_m=table[:, 2],
                    intruder_y_m=table[:, 3], surface_y_m=table[:, 4], base_y_m=table[:, 5],
-                   in_window=table[:, 6].astype(bool))
+                   in_window=table[:, 6].astype(bool), dense_surface_y_m=table[:, 7])
 
     def __len__(self) -> int:
         return int(self.time_s.size)
@@ -61,7 +68,7 @@ class Trajectory:
         """One tuple per sample in :attr:`COLUMNS` order (``in_window`` as 0/1), as ``trajectory.csv`` holds them."""
         return list(zip(self.cycle.tolist(), self.time_s.tolist(), self.intruder_x_m.tolist(),
                         self.intruder_y_m.tolist(), self.surface_y_m.tolist(), self.base_y_m.tolist(),
-                        self.in_window.astype(int).tolist()))
+                        self.in_window.astype(int).tolist(), self.dense_surface_y_m.tolist()))
 
 
 @dataclass(frozen=True)
@@ -126,6 +133,12 @@ class RunSummary:
                                      "`intruder.density_ratio` × ρm")
     intruder_start_height_m: float | None = _doc("the intruder's height at the first strobe")
     intruder_end_height_m: float | None = _doc("and at the last")
+    surface_top_beads_m: float | None = _doc("the bed's surface at the last strobe as the median over columns two "
+                                             "bead diameters wide of the highest bead top (inside a loose, flying "
+                                             "top layer)")
+    surface_solid_fraction_m: float | None = _doc("and from the solid fraction: where it drops below half the "
+                                                  "settled value (the surface the tracker uses: an intruder whose "
+                                                  "top is within `tracker.margin_m` of it has surfaced)")
     trajectory_sha256: str = _doc("hash of the strobe trajectory: the same scene and seed give the same hash")
     sandbox_version: str = _doc("the sandbox that ran it")
     gas_grid: str | None = _doc("`gas.model = \"field\"`: the pressure grid, columns x rows (null for the other models)",

@@ -98,16 +98,25 @@ class IntruderTracker:
         self.x: list[float] = []
         self.y: list[float] = []
         self.surface: list[float] = []
+        self.dense_surface: list[float] = []
         self.base: list[float] = []
         self.in_window: list[bool] = []
         self._at_surface = 0
         self._at_floor = 0
         self.stop_reason: str | None = None
 
-    def add(self, cycle: int, time_s: float, x_m: float, y_m: float, surface_m: float, base_m: float) -> None:
-        """One strobe sample: intruder centre, bed surface and bed underside, container frame (m)."""
+    def add(self, cycle: int, time_s: float, x_m: float, y_m: float, surface_m: float, base_m: float,
+            dense_surface_m: float | None = None) -> None:
+        """One strobe sample: intruder centre, bed surface (top beads), bed underside and the bed's
+        surface from its solid fraction, container frame (m).
+
+        The intruder is at the surface when its top is within ``margin_m`` of the solid-fraction
+        surface (the top beads' surface when that is not given): a heavy intruder under a dilute,
+        flying top layer has surfaced, though beads still fly above it.
+        """
         margin = self.settings.margin_m
-        top_gap = surface_m - margin - (y_m + self.radius)
+        dense = surface_m if dense_surface_m is None else dense_surface_m
+        top_gap = dense - margin - (y_m + self.radius)
         bottom_gap = y_m - self.radius - margin
         inside = top_gap >= 0 and bottom_gap >= 0
         self.cycles.append(cycle)
@@ -115,6 +124,7 @@ class IntruderTracker:
         self.x.append(x_m)
         self.y.append(y_m)
         self.surface.append(surface_m)
+        self.dense_surface.append(dense)
         self.base.append(base_m)
         self.in_window.append(inside)
         self._at_surface = self._at_surface + 1 if top_gap < 0 else 0
@@ -155,22 +165,26 @@ class IntruderTracker:
             return None
         return (self.y[-1] - self.y[0]) / (self.times[-1] - self.times[0])
 
-    COLUMNS = ["cycle", "time_s", "intruder_x_m", "intruder_y_m", "surface_y_m", "base_y_m", "in_window"]
+    COLUMNS = ["cycle", "time_s", "intruder_x_m", "intruder_y_m", "surface_y_m", "base_y_m", "in_window",
+               "dense_surface_y_m"]
 
     def rows(self) -> list[tuple]:
         """One tuple per sample in :attr:`COLUMNS` order, for the trajectory CSV."""
-        return list(zip(self.cycles, self.times, self.x, self.y, self.surface, self.base, map(int, self.in_window)))
+        return list(zip(self.cycles, self.times, self.x, self.y, self.surface, self.base, map(int, self.in_window),
+                        self.dense_surface))
 
 
 def direction(estimate: VelocityEstimate | None, stop_reason: str | None = None) -> str:
-    """rise or sink when the 95 % interval excludes zero, else still.
-
-    Without a velocity (too few in-bed samples: an intruder can cross the bed in a few cycles at
-    a strong drive) reaching the surface or the floor still answers the question. Otherwise it is
-    still: the interface has three values, and a null velocity says there was nothing to fit.
+    """rise or sink when the intruder reached the surface or the floor (that answers the question,
+    whatever a fit of its in-bed samples says, and however few there were: an intruder can cross the
+    bed in a few cycles at a strong drive); otherwise rise or sink when the 95 % interval excludes
+    zero, else still (also with no velocity to fit: the interface has three values).
     """
+    reached = {"reached_surface": "rise", "reached_floor": "sink"}.get(stop_reason)
+    if reached is not None:
+        return reached
     if estimate is None:
-        return {"reached_surface": "rise", "reached_floor": "sink"}.get(stop_reason, "still")
+        return "still"
     if estimate.velocity_m_s - estimate.ci95_m_s > 0:
         return "rise"
     if estimate.velocity_m_s + estimate.ci95_m_s < 0:

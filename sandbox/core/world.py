@@ -51,6 +51,41 @@ def column_median(x: np.ndarray, values: np.ndarray, width_m: float, bead_radius
     return float(np.median(extreme)) if extreme.size else 0.0
 
 
+def _area_below(level: np.ndarray, centre: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """Area of each disc below each height (discs along axis 0, levels along axis 1), exactly."""
+    u = np.clip((level[None, :] - centre[:, None]) / radius[:, None], -1.0, 1.0)
+    return radius[:, None] ** 2 * (u * np.sqrt(1.0 - u * u) + np.arcsin(u) + 0.5 * math.pi)
+
+
+def solid_fraction_surface(y: np.ndarray, radii: np.ndarray, width_m: float, threshold: float,
+                           intruder_y: float, intruder_radius: float, bin_m: float, window_bins: int = 5,
+                           depth_m: float = 0.04) -> float:
+    """Height where the bed's solid area fraction (beads over the width not taken by the intruder, in
+    slabs of ``bin_m`` smoothed over ``window_bins``) last exceeds ``threshold``, interpolated.
+
+    A loose, flying top layer then counts as above the bed: a column median of the top beads sits
+    inside it. Searched in the top ``depth_m`` of the beads first (cheap), then over the whole bed.
+    """
+    top = float(np.max(y + radii)) if y.size else 0.0
+    for lower in (max(0.0, top - depth_m), 0.0):
+        edges = np.arange(lower, top + bin_m, bin_m)
+        reach = y + radii > lower
+        beads = np.diff(_area_below(edges, y[reach], radii[reach]), axis=1).sum(axis=0)
+        intruder = np.diff(_area_below(edges, np.array([intruder_y]), np.array([intruder_radius]))[0])
+        kernel = np.ones(window_bins)
+        free = np.convolve(width_m * bin_m - intruder, kernel, "same")
+        fraction = np.convolve(beads, kernel, "same") / np.maximum(free, 1e-12)
+        centres = 0.5 * (edges[1:] + edges[:-1])
+        dense = np.nonzero(fraction >= threshold)[0]
+        if dense.size and (dense[-1] > window_bins or lower == 0.0):
+            j = dense[-1]
+            if j + 1 < fraction.size:
+                t = (fraction[j] - threshold) / max(fraction[j] - fraction[j + 1], 1e-12)
+                return float(centres[j] + t * (centres[j + 1] - centres[j]))
+            return float(centres[j])
+    return 0.0
+
+
 def substeps_for(solver, drive, bead_radius_m: float) -> int:
     """Physics steps per scene step: enough that the drive's peak speed moves a disc at most
     ``solver.max_travel_ratio`` bead radii per step (1 when that is 0 or already so).
@@ -397,6 +432,17 @@ class World:
             positions, _ = self.bead_state()
         return column_median(positions[:, 0], positions[:, 1] + self.bead_radii, self.scene.box.width_m,
                              self.scene.beads.radius_m, lowest=False)
+
+    def dense_surface_height(self, positions: np.ndarray | None = None) -> float:
+        """The bed's surface from its solid fraction (m): where it drops below half the settled value.
+
+        ``positions``: every disc, intruder last (as :meth:`all_state` gives them).
+        """
+        if positions is None:
+            positions, _ = self.all_state()
+        return solid_fraction_surface(positions[:-1, 1], self.bead_radii, self.scene.box.width_m,
+                                      0.5 * self.packing_fraction, float(positions[-1, 1]),
+                                      self.scene.intruder.radius_m, 0.4 * self.mean_bead_radius)
 
     def base_height(self, positions: np.ndarray | None = None) -> float:
         """Height of the bed's underside (m): like :meth:`surface_height` with each column's lowest bead bottom.

@@ -14,6 +14,8 @@ pareto                intruder velocity error against wall time over solver sett
 time-to-answer        wall time to the heavy velocity ±10 %: the sandbox, a first-attempt
 (time_to_answer)      pymunk script and Box2D v3 (peers in :mod:`.baselines`)
 render                frame draw time and MP4 export cost
+drag                  the bed's effective drag ν0 and how much of each cycle's slip is kept,
+                      by gas model (a known pull on the intruder while g_eff > 0)
 ====================  ===================================================================
 
 Each case module has ``NAME``, ``run(quick, out) -> dict`` and ``headline(result) -> str``.
@@ -23,11 +25,11 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from . import overhead, pareto, render, scaling, time_to_answer, validation
+from . import drag, overhead, pareto, render, scaling, time_to_answer, validation
 from .runner import DEFAULT_OUT, QUICK_OUT, default_out, machine, median_time, run_cases
 
 CASES: dict[str, ModuleType] = {module.NAME: module for module in
-                                (validation, overhead, scaling, pareto, time_to_answer, render)}
+                                (validation, overhead, scaling, pareto, time_to_answer, render, drag)}
 
 
 def describe(name: str) -> str:
