@@ -233,7 +233,7 @@ class Gas:
     pressure_pa: float = param(101325.0, POSITIVE, "ambient pressure P0 (field: sets the gas's compressibility)")
     compressible: bool = param(True, Check("bool"),
                                "field: keep the gas's storage term ε/P0 ∂p/∂t (false: the incompressible limit)")
-    cell_bead_diameters: float = param(1.5, Check("float", ge=0.5, le=20),
+    cell_bead_diameters: float = param(2.0, Check("float", ge=0.5, le=20),
                                        "field: grid cell size in mean bead diameters")
     headroom_m: float = param(0.05, POSITIVE, "field: the grid reaches this far above the settled bed (p = 0 there)")
     intruder_shape: str = param("disc", Check("str", choices=("disc", "sphere")),
