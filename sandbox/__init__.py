@@ -5,6 +5,7 @@
     scene = sb.load_scene("reverse_buoyancy_heavy", {"seed": 3})   # a shipped name or a TOML path
     summary = sb.run(scene)                                         # a RunSummary (frozen; .to_dict())
     runs = sb.sweep(scene, ratios=[0.2, 5], seeds=4)                # a list of RunSummary, in memory
+    answer = sb.measure(scene, precision=0.1)                       # seeds in parallel until ±10 %: a Measurement
     fit = sb.fit_line([r.density_ratio for r in runs], [r.velocity_mm_s for r in runs], gamma=4.7)
     sb.model(density_ratio=5.0)                                     # the paper's model, a ModelPrediction
 
@@ -29,6 +30,8 @@ _EXPORTS = {
     "Scene": "sandbox.core.scene",
     "run": "sandbox.api",
     "sweep": "sandbox.api",
+    "measure": "sandbox.api",
+    "Measurement": "sandbox.studies.measure",
     "fit_line": "sandbox.api",
     "model": "sandbox.api",
     "RunSummary": "sandbox.core.summary",
@@ -43,18 +46,19 @@ _EXPORTS = {
 __all__ = [
     "__version__",
     "load_scene", "scene_from_dict", "shipped_scenes", "Scene",
-    "run", "sweep", "fit_line", "model",
-    "RunSummary", "Trajectory", "ModelPrediction", "LineFit",
+    "run", "sweep", "measure", "fit_line", "model",
+    "RunSummary", "Trajectory", "ModelPrediction", "LineFit", "Measurement",
     "Experiment", "InputError", "NumericalError",
 ]
 
 if TYPE_CHECKING:  # for type checkers and editors; at run time the names load lazily
-    from .api import fit_line, model, run, sweep
+    from .api import fit_line, measure, model, run, sweep
     from .core.errors import InputError, NumericalError
     from .core.experiment import Experiment
     from .core.model import LineFit, ModelPrediction
     from .core.scene import Scene, load_scene, scene_from_dict, shipped_scenes
     from .core.summary import RunSummary, Trajectory
+    from .studies.measure import Measurement
 
 
 def __getattr__(name: str):

@@ -5,6 +5,9 @@
 >>> summary = sb.run(scene)
 >>> summary.direction in ("rise", "sink", "still")
 True
+>>> answer = sb.measure(scene, precision=0.5, workers=1, max_seeds=4)   # the seed mean, seeds in parallel
+>>> answer.seeds_used <= 4 and answer.direction in ("rise", "sink", "still")
+True
 >>> round(sb.model(density_ratio=5.0).F_mm_s, 2)           # the paper's F at Γ = 4.7, ν0 = 840 s⁻¹
 12.03
 
@@ -25,9 +28,10 @@ from .core.model import fit_line as _fit_line
 from .core.outputs import clean_for_json, write_csv, write_json
 from .core.scene import Scene, load_scene
 from .core.summary import RunSummary, Trajectory
+from .studies.measure import measure
 from .studies.sweep import sweep
 
-__all__ = ["fit_line", "load_scene", "model", "run", "sweep"]
+__all__ = ["fit_line", "load_scene", "measure", "model", "run", "sweep"]
 
 
 def run(scene: Scene | str | Path, *, out: str | Path | None = None, progress: bool = False) -> RunSummary:

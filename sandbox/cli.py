@@ -113,7 +113,25 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--dask", metavar="ADDRESS", help="submit to an existing Dask scheduler, e.g. tcp://host:8786")
     sweep.add_argument("--out", type=Path, required=True, help="directory for results.csv, fit.json, comparison.png")
     _add_quiet(sweep)
+    _add_measure_parser(sub)
     return parser
+
+
+def _add_measure_parser(sub) -> None:
+    measure = sub.add_parser("measure", help="seeds in parallel until the seed mean's 95 %% interval is within "
+                                             "±precision: the velocity, its interval, the direction")
+    _add_scene_args(measure)
+    measure.add_argument("--precision", type=float, default=0.1,
+                         help="target 95 %% half-width over |mean velocity| (default 0.1: ±10 %%)")
+    where = measure.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
+    where.add_argument("--dask", metavar="ADDRESS", help="run on an existing Dask scheduler, e.g. tcp://host:8786")
+    measure.add_argument("--max-seeds", type=int, default=None,
+                         help="give up after this many seeds (default 100)")
+    measure.add_argument("--out", type=Path, help="directory for results.csv (as a sweep's) and measure.json; "
+                                                  "resumable")
+    measure.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+    _add_quiet(measure)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -523,3 +541,65 @@ def cmd_sweep(args) -> int:
 
 COMMANDS = {"list": cmd_list, "fields": cmd_fields, "run": cmd_run, "model": cmd_model, "sweep": cmd_sweep,
             "render": cmd_render, "view": cmd_view, "stress": cmd_stress, "bench": cmd_bench}
+
+
+def cmd_measure(args) -> int:
+    from .api import measure
+    from .studies.measure import DEFAULT_MAX_SEEDS
+
+    scene = _load(args)
+    flags = {"precision": "--precision", "workers": "--workers", "dask": "--dask", "max_seeds": "--max-seeds",
+             "out": "--out"}
+    status = 0
+    with _in_cli_words(flags, {"seed": "--set seed"}):
+        try:
+            answer = measure(scene, precision=args.precision, workers=args.workers, dask=args.dask,
+                             max_seeds=DEFAULT_MAX_SEEDS if args.max_seeds is None else args.max_seeds,
+                             out=args.out, progress=not args.quiet)
+        except NumericalError as exc:
+            print(f"sandbox: numerical trouble in {scene.name}: {exc}; the answer below is over the seeds before it",
+                  file=sys.stderr)
+            answer = exc.measurement
+            status = EXIT_NUMERICAL
+    if args.json:
+        print(json.dumps(answer.to_dict()))
+    else:
+        print(human_measurement(answer.to_dict(), args.out))
+    return status
+
+
+def human_measurement(m: dict, out: Path | None = None) -> str:
+    """`sandbox measure`'s few lines: the answer, the seeds, the model, the cost."""
+    verb = {"rise": "RISES", "sink": "SINKS", "still": "shows no significant motion"}[m["direction"]]
+    k, target = m["seeds_used"], f"±{100 * m['precision']:g} %"
+    seeds = f"seed {m['seeds'][0]}" if k == 1 else f"seeds {m['seeds'][0]}–{m['seeds'][-1]}" if k else "no seeds"
+    if m["velocity_mm_s"] is None:
+        answer = f"{m['scene']}: no answer ({seeds})"
+    elif m["ci95_mm_s"] is None:
+        answer = f"{m['scene']}: v = {m['velocity_mm_s']:+.3g} mm/s from {seeds} (no interval from one seed)"
+    else:
+        rel = m["rel_ci95"]
+        share = f"±{100 * rel:.1f} %" if rel is not None else "±inf %"
+        answer = (f"{m['scene']}: the intruder {verb}: v = {m['velocity_mm_s']:+.3g} ± {m['ci95_mm_s']:.2g} mm/s "
+                  f"(95 % CI of the mean of {k} {seeds}, {share})")
+    rule = {"precision": f"target {target} reached",
+            "still": (f"indistinguishable from zero: the interval holds 0 and is within ±{m['still_below_mm_s']:.2g}"
+                      f" mm/s ({target} of the model's F = {m['model_F_mm_s']:.3g} mm/s)"),
+            "max_seeds": f"target {target} NOT reached in --max-seeds {m['max_seeds']}",
+            "seed_failed": f"stopped: {m.get('error')}"}[m["stop_reason"]]
+    transit = [s for s, src in zip(m["seeds"], m["velocity_sources"]) if src == "transit"]
+    per_seed = "per seed (mm/s): " + " ".join(f"{v:+.3g}" for v in m["velocities_mm_s"])
+    if transit:
+        per_seed += (f" (fitted slopes; first-to-last transit velocity for seed{'s' if len(transit) > 1 else ''} "
+                     f"{', '.join(map(str, transit))}: too few in-bed samples for a fit)")
+    model = (f"model (ν0 = {m['model_nu0_per_s']:g} s⁻¹, Γ = {m['gamma']:.3g}, ρi/ρm = {m['density_ratio']:g}): "
+             f"{m['model_velocity_mm_s']:+.2f} mm/s closed form, {m['model_integrated_velocity_mm_s']:+.2f} mm/s "
+             f"with the transient")
+    cost = (f"{m['wall_time_s']:.1f} s wall on {m['executor']}: {m['seeds_run_now']} seeds run now, "
+            f"{m['seeds_recorded']} read back, {m['seeds_cancelled']} cancelled at the stop")
+    if out is not None:
+        cost += f" -> {out}/results.csv, measure.json"
+    return "\n".join([f"{answer}; {rule}", per_seed, model, cost])
+
+
+COMMANDS["measure"] = cmd_measure

@@ -3,8 +3,9 @@
 All three engines start from the sandbox's own bed (radii and lattice from the seed, the same
 box, drive and gas equations), are tracked by the sandbox's tracker at the same strobe phase, and
 each run stops on the same rule (intruder at surface or floor, the velocity known to the asked
-precision, or the time limit). :func:`time_to_answer` then runs seed after seed until the
-velocity, pooled over seeds, is known to the asked relative 95 % CI.
+precision, or the time limit). :func:`measure_engine` then runs seeds in parallel until the
+velocity, pooled over seeds, is known to the asked relative 95 % CI, with the loop and the stop
+rule of ``sandbox measure`` (:mod:`sandbox.studies.measure`).
 
 ``first_attempt_pymunk``: what a user writes first: pymunk's defaults (bounding-box tree, a
 collision slop of 0.1 length units, the 60 Hz bias), no guards.
@@ -17,10 +18,8 @@ in the sandbox.
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
-from scipy import stats
 
 from ...core.gas import intruder_correction_force, make_gas
 from ...core.scene import Scene
@@ -29,8 +28,9 @@ from ...core.world import World, column_median
 
 
 def _run_fields(summary: dict) -> dict:
-    """What time_to_answer keeps of one run's summary."""
+    """What the time-to-answer benchmark keeps of one run's summary."""
     return {"velocity_mm_s": summary["velocity_mm_s"], "ci95_mm_s": summary["velocity_ci95_mm_s"],
+            "transit_velocity_mm_s": summary["transit_velocity_mm_s"],
             "stop_reason": summary["stop_reason"], "sim_time_s": summary["sim_time_s"],
             "max_overlap_ratio": summary["max_overlap_ratio"], "packing_fraction": summary["packing_fraction"]}
 
@@ -127,8 +127,10 @@ def box2d_run(scene: Scene, dt: float = 0.002, substeps: int = 4) -> dict:
                     column_median(p[:, 0], p[:, 1] - radii, w, beads.radius_m, lowest=True))
         cycle += 1
     estimate = tracker.estimate()
+    transit = tracker.transit_velocity()
     return {"velocity_mm_s": 1e3 * estimate.velocity_m_s if estimate else None,
             "ci95_mm_s": 1e3 * estimate.ci95_m_s if estimate else None,
+            "transit_velocity_mm_s": None if transit is None else 1e3 * transit,
             "stop_reason": tracker.stop_reason or "duration", "sim_time_s": n * dt, "packing_fraction": phi}
 
 
@@ -141,45 +143,50 @@ ENGINES = {
 }
 
 
-def time_to_answer(engine: str, scene: Scene, target_rel_ci95: float, sim_budget_s: float) -> dict:
-    """Seeds in turn until the velocity (one run's own CI, then the t-CI over seeds) is within the target."""
+def engine_seed(arg: tuple[str, Scene]) -> dict:
+    """One seed of one engine, in a worker: ``(engine, scene)`` -> the run's fields."""
+    engine, scene = arg
+    return ENGINES[engine][0](scene)
+
+
+def measure_engine(engine: str, scene: Scene, precision: float, workers: int, max_seeds: int) -> dict:
+    """Seeds of ``engine`` on ``workers`` processes until the seed mean is within ±``precision``: the sandbox's rule.
+
+    The peers' form of :func:`sandbox.measure` (the same loop, stop rule and seed order,
+    :func:`sandbox.studies.measure.pool_seeds`), for engines that are not the sandbox.
+    """
+    from ...core.model import predict
+    from ..measure import LocalWorkers, pool_seeds, seed_value
+
     run, settings = ENGINES[engine]
     if engine == "box2d_v3":
         try:
             import pyb2d3  # noqa: F401
         except ImportError:
             return {"skipped": "Box2D v3 bindings not installed: pip install -e '.[bench]'", "settings": settings}
-    start = time.perf_counter()
-    runs, sim = [], 0.0
-    mean, rel = None, math.inf
-    reached_at: dict[str, float] = {}  # wall time when the pooled interval first got within each level
-    while sim < sim_budget_s:
-        one = run(scene.with_overrides({"seed": scene.seed + len(runs),
-                                        "tracker.stop_rel_ci95": target_rel_ci95}))
-        one["wall_time_s"] = time.perf_counter() - start
-        runs.append(one)
-        sim += one["sim_time_s"]
-        v = [r["velocity_mm_s"] for r in runs if r["velocity_mm_s"] is not None]
-        if len(v) == 1 and runs[0]["ci95_mm_s"] is not None:
-            mean, half = v[0], runs[0]["ci95_mm_s"]
-        elif len(v) >= 2:
-            mean = float(np.mean(v))
-            half = float(stats.t.ppf(0.975, len(v) - 1) * np.std(v, ddof=1) / math.sqrt(len(v)))
-        else:
-            continue
-        rel = half / abs(mean) if mean else math.inf
-        one["pooled_velocity_mm_s"], one["pooled_rel_ci95"] = mean, rel
-        for level in LEVELS:
-            if rel <= level:
-                reached_at.setdefault(f"{level:g}", one["wall_time_s"])
-        if rel <= target_rel_ci95:
-            break
-    return {"wall_time_s": time.perf_counter() - start, "runs": len(runs), "sim_time_s": sim,
-            "velocity_mm_s": mean, "rel_ci95": rel, "reached_target": rel <= target_rel_ci95,
-            "wall_time_to_rel_ci95_s": reached_at, "settings": settings,
-            "per_run": [{k: r.get(k) for k in ("velocity_mm_s", "ci95_mm_s", "stop_reason", "sim_time_s", "wall_time_s",
-                                               "pooled_velocity_mm_s", "pooled_rel_ci95")}
-                        for r in runs]}
+    F = predict(scene.shaking.gamma, scene.model.nu0_per_s, scene.intruder.density_ratio,
+                scene.shaking.frequency_hz).F_mm_s
+
+    def finish(seed: int, ok: bool, raw) -> object:
+        if not ok:
+            return seed_value(seed, None, None, "failed", str(raw))
+        return seed_value(seed, raw["velocity_mm_s"], raw.get("transit_velocity_mm_s"), summary=raw)
+
+    executor = LocalWorkers(workers)
+    try:
+        pool = pool_seeds(executor, first_seed=scene.seed, precision=precision, max_seeds=max_seeds,
+                          still_below_mm_s=precision * abs(F), finish=finish,
+                          job=lambda seed: (engine_seed, (engine, scene.with_overrides({"seed": seed}))))
+    finally:
+        executor.close()
+    last = pool["history"][-1] if pool["history"] else {}
+    failure = pool["failure"]
+    return {"settings": settings, "workers": workers, "wall_time_s": pool["wall_time_s"], "runs": len(pool["used"]),
+            "velocity_mm_s": last.get("velocity_mm_s"), "ci95_mm_s": last.get("ci95_mm_s"),
+            "rel_ci95": last.get("rel_ci95"), "stop_reason": pool["stop"], "seeds_run": pool["ran_now"],
+            "seeds_cancelled": pool["cancelled"], "sim_time_s": sum(r.summary["sim_time_s"] for r in pool["used"]),
+            "velocities_mm_s": pool["values"], "history": pool["history"],
+            **({"error": f"seed {failure.seed}: {failure.error}"} if failure is not None else {})}
 
 
 LEVELS = (1.0, 0.5, 0.25, 0.1)

@@ -1,36 +1,65 @@
-"""Wall time to a ±10 % velocity: the sandbox, a first-attempt pymunk script, Box2D v3.
+"""Wall time to a ±10 % velocity with `sandbox measure`: one worker, every core, Dask; a first-attempt pymunk script, Box2D v3.
 
-Seeds of the heavy scene in turn, each run stopping at the surface, until the 95 % interval of the
-seed mean is within ±10 %; the peers (:mod:`.baselines`) start from the sandbox's own bed.
+The heavy scene's seeds run through :func:`sandbox.measure` (seeds in parallel, pooled in seed order,
+stopping as soon as the 95 % interval of the seed mean is within ±10 %) on one worker, on one worker
+per core and on a loopback Dask cluster of as many single-threaded worker processes; the peers
+(:mod:`.baselines`: a first-attempt pymunk script and Box2D v3, both from the sandbox's own bed)
+run through the same loop and rule on as many processes. Every engine has the machine to itself,
+one after another. Each run also stops on its own once its velocity is known to the target
+(``tracker.stop_rel_ci95``), as in the earlier sequential form of this benchmark.
+
+The speed-up is the one-worker time over the every-core time for the same answer (the same seeds,
+velocities, mean and interval: the rule is decided in seed order); the target is ≤ 0.55× on two
+cores (1.1/N on N).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 NAME = "time-to-answer"
 
 
 def run(quick: bool, out: Path) -> dict:
-    """Wall time to a ±10 % velocity: the sandbox, a first-attempt pymunk script, Box2D v3."""
-    from .baselines import ENGINES
-    from .baselines import time_to_answer as engine_time_to_answer
+    """Wall time to a ±10 % velocity: one worker vs every core vs Dask; a first-attempt pymunk script, Box2D v3."""
+    from ...api import measure
     from ...core.scene import load_scene
+    from .baselines import ENGINES, measure_engine
 
-    name = "smoke" if quick else "reverse_buoyancy_heavy"
     target = 0.5 if quick else 0.1
-    # The heavy velocity varies ±40 % from seed to seed (the bed's packing decides how freely the
-    # intruder climbs), so ±10 % takes some 60 runs: ~600 simulated seconds. The budget leaves room.
-    budget = 3.0 if quick else 1500.0
-    scene = load_scene(name, {"duration_s": 2.0} if quick else {})
-    # Each engine is single-threaded: run them side by side, one per core, never more than the cores.
-    workers = max(1, min(len(ENGINES), os.cpu_count() or 1))
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {engine: pool.submit(engine_time_to_answer, engine, scene, target, budget) for engine in ENGINES}
-        results = {engine: future.result() for engine, future in futures.items()}
+    cores = max(1, os.cpu_count() or 1)
+    if quick:  # seconds: a small bed whose intruder rises clearly (the smoke scene itself at Γ = 4.7 is still)
+        name, overrides, max_seeds = "smoke", {"duration_s": 2.0, "shaking.gamma": 8.0,
+                                               "intruder.density_ratio": 5.0}, 12
+    else:
+        # The heavy velocity varies ±40 % from seed to seed (the bed's packing decides how freely the
+        # intruder climbs), so ±10 % takes some 60 seeds; 150 leaves room.
+        name, overrides, max_seeds = "reverse_buoyancy_heavy", {}, 150
+    scene = load_scene(name, {**overrides, "tracker.stop_rel_ci95": target})
+    results: dict[str, dict] = {}
+    answers = {}
+    for key, workers in (("sandbox_1_worker", 1), ("sandbox", cores)):
+        answers[key] = measure(scene, precision=target, workers=workers, max_seeds=max_seeds)
+        results[key] = _entry(answers[key], workers, ENGINES["sandbox"][1])
+    answers["sandbox_dask"] = _on_dask(measure, scene, target, cores, max_seeds, quick)
+    results["sandbox_dask"] = _entry(answers["sandbox_dask"], cores, ENGINES["sandbox"][1] + ", on Dask")
+    for engine in ENGINES:
+        if engine != "sandbox":
+            results[engine] = _levels(measure_engine(engine, scene, target, cores, max_seeds))
+
+    def same(a, b) -> bool:
+        return a.seeds == b.seeds and a.velocities_mm_s == b.velocities_mm_s and a.stop_reason == b.stop_reason
+
+    one, many, dask = answers["sandbox_1_worker"], answers["sandbox"], answers["sandbox_dask"]
+    ratio = many.wall_time_s / one.wall_time_s
+    scaling = {"workers": cores, "one_worker_wall_time_s": one.wall_time_s, "all_cores_wall_time_s": many.wall_time_s,
+               "time_ratio": ratio, "speedup": 1 / ratio, "target_time_ratio": 1.1 / cores,
+               "passed": ratio <= 1.1 / cores, "same_answer": same(one, many),
+               "dask_wall_time_s": dask.wall_time_s, "dask_over_local": dask.wall_time_s / many.wall_time_s,
+               "dask_same_answer": same(dask, many)}
     base, base_reached = results["sandbox"]["wall_time_s"], results["sandbox"]["wall_time_to_rel_ci95_s"]
     for result in results.values():
         if "wall_time_s" in result:
@@ -39,10 +68,54 @@ def run(quick: bool, out: Path) -> dict:
             result["wall_time_to_rel_ci95_over_sandbox"] = {
                 level: reached[level] / base_reached[level] for level in reached if level in base_reached}
     _plot_time_to_answer(results, target, out / "time-to-answer.png")
-    return {"scene": name, "target_rel_ci95": target, "sim_budget_s": budget, **results,
-            "engines_in_parallel": workers,
-            "rule": "seeds in turn, each run stopping at surface, floor, the target or its duration, until the "
-                    "velocity (one run's own CI, then the Student-t CI of the seed mean) is within the target"}
+    return {"scene": name, "overrides": scene.overrides, "target_rel_ci95": target, "max_seeds": max_seeds,
+            "scaling": scaling, **results, "engines_in_parallel": 1, "workers_per_engine": cores,
+            "rule": "sandbox measure's: seeds in parallel, pooled in seed order, stopping once the Student-t 95 % "
+                    "interval of the seed mean is within the target (or the mean is indistinguishable from zero, "
+                    "or max_seeds); each run stops at surface, floor, its own CI within the target, or its duration"}
+
+
+def _on_dask(measure, scene, target: float, workers: int, max_seeds: int, quick: bool):
+    """The every-core measurement again on a loopback Dask cluster of ``workers`` single-threaded processes."""
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, protocol="tcp", host="127.0.0.1",
+                      dashboard_address=None, silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+        client.wait_for_workers(workers, timeout=120)
+        client.run(_warm)  # import the simulation in each worker before the clock starts, as a warm cluster would
+        return measure(scene, precision=target, dask=client, max_seeds=max_seeds)
+
+
+def _warm() -> None:
+    import sandbox.core.experiment  # noqa: F401
+    import sandbox.studies.sweep  # noqa: F401
+
+
+def _levels(entry: dict) -> dict:
+    """Add the wall time at which the pooled interval first got within each level, and the per-seed history."""
+    if "skipped" in entry:
+        return entry
+    from .baselines import LEVELS
+
+    reached: dict[str, float] = {}
+    for step in entry["history"]:
+        rel = step["rel_ci95"]
+        for level in LEVELS:
+            if step["seeds"] >= 3 and rel is not None and rel <= level:
+                reached.setdefault(f"{level:g}", step["wall_time_s"])
+    entry["wall_time_to_rel_ci95_s"] = reached
+    entry["reached_target"] = entry["stop_reason"] == "precision"
+    return entry
+
+
+def _entry(answer, workers: int, settings: str) -> dict:
+    return _levels({"settings": settings, "workers": workers, "executor": answer.executor,
+                    "wall_time_s": answer.wall_time_s, "runs": answer.seeds_used,
+                    "velocity_mm_s": answer.velocity_mm_s, "ci95_mm_s": answer.ci95_mm_s,
+                    "rel_ci95": answer.rel_ci95, "stop_reason": answer.stop_reason,
+                    "seeds_run": answer.seeds_run_now, "seeds_cancelled": answer.seeds_cancelled,
+                    "sim_time_s": sum(r.sim_time_s for r in answer.runs), "velocities_mm_s": answer.velocities_mm_s,
+                    "history": answer.history})
 
 
 def _plot_time_to_answer(results: dict, target: float, path: Path) -> None:
@@ -53,14 +126,15 @@ def _plot_time_to_answer(results: dict, target: float, path: Path) -> None:
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
     for engine, result in results.items():
-        runs = result.get("per_run") or []
-        points = [(r["wall_time_s"], r["pooled_rel_ci95"], r["pooled_velocity_mm_s"]) for r in runs
-                  if r.get("pooled_rel_ci95") is not None and math.isfinite(r["pooled_rel_ci95"])]
+        steps = result.get("history") or []
+        points = [(s["wall_time_s"], s["rel_ci95"], s["velocity_mm_s"]) for s in steps
+                  if s.get("rel_ci95") is not None and math.isfinite(s["rel_ci95"])]
         if not points:
             continue
         wall, rel, velocity = zip(*points)
-        line, = a.step(wall, rel, where="post", label=engine.replace("_", " "))
-        b.plot(wall, velocity, color=line.get_color(), label=engine.replace("_", " "))
+        label = f"{engine.replace('_', ' ')} (x{result['workers']})"
+        line, = a.step(wall, rel, where="post", label=label)
+        b.plot(wall, velocity, color=line.get_color(), label=label)
         # where it ended, with its 95 % interval: do the engines' answers overlap?
         b.errorbar([wall[-1]], [velocity[-1]], yerr=[rel[-1] * abs(velocity[-1])], fmt="o", capsize=4,
                    color=line.get_color())
@@ -76,17 +150,23 @@ def _plot_time_to_answer(results: dict, target: float, path: Path) -> None:
 
 def headline(r: dict) -> str:
     """One line for the terminal."""
-    parts = []
-    for key in ("sandbox", "first_attempt_pymunk", "box2d_v3"):
+    s = r["scaling"]
+    one = r["sandbox_1_worker"]
+    velocity = f"{one['velocity_mm_s']:+.2f} mm/s" if one["velocity_mm_s"] is not None else "no velocity"
+    rel = f"±{100 * one['rel_ci95']:.1f} %" if one["rel_ci95"] is not None else "no interval"
+    parts = [f"sandbox: {velocity} {rel} from {one['runs']} seeds ({one['stop_reason']}); 1 worker "
+             f"{s['one_worker_wall_time_s']:.1f} s, {s['workers']} workers {s['all_cores_wall_time_s']:.1f} s "
+             f"(x{s['time_ratio']:.2f} the time, target <= {s['target_time_ratio']:.2f}; "
+             f"{'same answer' if s['same_answer'] else 'DIFFERENT ANSWER'}), Dask {s['dask_wall_time_s']:.1f} s "
+             f"({'same answer' if s['dask_same_answer'] else 'DIFFERENT ANSWER'})"]
+    for key in ("first_attempt_pymunk", "box2d_v3"):
         v = r[key]
         if "skipped" in v:
             parts.append(f"{key}: skipped ({v['skipped']})")
-        else:
-            ratio = f", x{v['wall_time_over_sandbox']:.2f}" if "wall_time_over_sandbox" in v else ""
-            reached = "reached" if v["reached_target"] else "NOT reached"
-            velocity = f"{v['velocity_mm_s']:+.2f} mm/s" if v["velocity_mm_s"] is not None else "no velocity"
-            levels = ", ".join(f"±{100 * float(level):g} % at {t:.0f} s"
-                               for level, t in v["wall_time_to_rel_ci95_s"].items())
-            parts.append(f"{key}: {v['wall_time_s']:.1f} s, {v['runs']} runs, {velocity}, {reached}{ratio} "
-                         f"({levels})")
+            continue
+        velocity = f"{v['velocity_mm_s']:+.2f} mm/s" if v["velocity_mm_s"] is not None else "no velocity"
+        reached = "reached" if v["reached_target"] else f"NOT reached ({v['stop_reason']})"
+        levels = ", ".join(f"±{100 * float(level):g} % at {t:.0f} s" for level, t in v["wall_time_to_rel_ci95_s"].items())
+        parts.append(f"{key} (x{v['workers']}): {v['wall_time_s']:.1f} s, {v['runs']} seeds, {velocity}, {reached}, "
+                     f"x{v['wall_time_over_sandbox']:.2f} the sandbox's time" + (f" ({levels})" if levels else ""))
     return "; ".join(parts)
