@@ -570,6 +570,8 @@ def cmd_measure(args) -> int:
 
 def human_measurement(m: dict, out: Path | None = None) -> str:
     """`sandbox measure`'s few lines: the answer, the seeds, the model, the cost."""
+    import math
+
     verb = {"rise": "RISES", "sink": "SINKS", "still": "shows no significant motion"}[m["direction"]]
     k, target = m["seeds_used"], f"±{100 * m['precision']:g} %"
     seeds = f"seed {m['seeds'][0]}" if k == 1 else f"seeds {m['seeds'][0]}–{m['seeds'][-1]}" if k else "no seeds"
@@ -578,12 +580,13 @@ def human_measurement(m: dict, out: Path | None = None) -> str:
     elif m["ci95_mm_s"] is None:
         answer = f"{m['scene']}: v = {m['velocity_mm_s']:+.3g} mm/s from {seeds} (no interval from one seed)"
     else:
-        rel = m["rel_ci95"]
-        share = f"±{100 * rel:.1f} %" if rel is not None else "±inf %"
-        answer = (f"{m['scene']}: the intruder {verb}: v = {m['velocity_mm_s']:+.3g} ± {m['ci95_mm_s']:.2g} mm/s "
-                  f"(95 % CI of the mean of {k} {seeds}, {share})")
+        rel, half = m["rel_ci95"], m["ci95_mm_s"]
+        places = max(0, 1 - math.floor(math.log10(half))) if half > 0 else 2  # two significant digits of the CI
+        share = "" if m["direction"] == "still" or rel is None else f", ±{100 * rel:.1f} %"
+        answer = (f"{m['scene']}: the intruder {verb}: v = {m['velocity_mm_s']:+.{places}f} ± {half:.{places}f} mm/s "
+                  f"(95 % CI of the mean of {k} {seeds}{share})")
     rule = {"precision": f"target {target} reached",
-            "still": (f"indistinguishable from zero: the interval holds 0 and is within ±{m['still_below_mm_s']:.2g}"
+            "still": (f"indistinguishable from zero: the interval holds 0 and is within ±{m['still_below_mm_s']:.3g}"
                       f" mm/s ({target} of the model's F = {m['model_F_mm_s']:.3g} mm/s)"),
             "max_seeds": f"target {target} NOT reached in --max-seeds {m['max_seeds']}",
             "seed_failed": f"stopped: {m.get('error')}"}[m["stop_reason"]]

@@ -54,6 +54,11 @@ def test_overhead_scaling_pareto_and_time_to_answer_are_well_formed(quick_result
         assert row["wall_s_per_sim_s"] > 0 and set(row) >= {"bias_mm_s", "spread_se_mm_s", "error_mm_s"}
     tta = r["time-to-answer"]
     assert tta["sandbox"]["wall_time_s"] > 0 and "first_attempt_pymunk" in tta and "box2d_v3" in tta
+    # through `sandbox measure`: one worker, every core and Dask give the same answer (times are the bench's business)
+    scaling = tta["scaling"]
+    assert scaling["same_answer"] and scaling["dask_same_answer"] and scaling["workers"] >= 1
+    assert tta["sandbox_1_worker"]["velocities_mm_s"] == tta["sandbox"]["velocities_mm_s"] != []
+    assert tta["sandbox_1_worker"]["workers"] == 1 and tta["first_attempt_pymunk"]["workers"] == scaling["workers"]
 
 
 def test_the_event_driven_reference_itself_is_right():

@@ -11,8 +11,10 @@ overhead              the sandbox's step loop (drive, tracker, guards) against b
                       ``space.step``
 scaling               µs per disc-step and memory per disc, 100 to 5000 discs
 pareto                intruder velocity error against wall time over solver settings
-time-to-answer        wall time to the heavy velocity ±10 %: the sandbox, a first-attempt
-(time_to_answer)      pymunk script and Box2D v3 (peers in :mod:`.baselines`)
+time-to-answer        wall time to the heavy velocity ±10 % through ``sandbox measure``:
+(time_to_answer)      one worker, every core, Dask (the speed-up, the same answer), and a
+                      first-attempt pymunk script and Box2D v3 on as many processes
+                      (peers in :mod:`.baselines`)
 render                frame draw time and MP4 export cost
 ====================  ===================================================================
 

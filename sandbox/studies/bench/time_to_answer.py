@@ -1,4 +1,4 @@
-"""Wall time to a ±10 % velocity with `sandbox measure`: one worker, every core, Dask; a first-attempt pymunk script, Box2D v3.
+"""Wall time to a ±10 % velocity through `sandbox measure`: 1 worker vs every core vs Dask, and two peers.
 
 The heavy scene's seeds run through :func:`sandbox.measure` (seeds in parallel, pooled in seed order,
 stopping as soon as the 95 % interval of the seed mean is within ±10 %) on one worker, on one worker
@@ -76,10 +76,13 @@ def run(quick: bool, out: Path) -> dict:
 
 
 def _on_dask(measure, scene, target: float, workers: int, max_seeds: int, quick: bool):
-    """The every-core measurement again on a loopback Dask cluster of ``workers`` single-threaded processes."""
+    """The every-core measurement again on a loopback Dask cluster of ``workers`` single-threaded processes.
+
+    (``quick``: worker threads in this process instead, which start in milliseconds rather than seconds.)
+    """
     from distributed import Client, LocalCluster
 
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, protocol="tcp", host="127.0.0.1",
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=not quick, protocol="tcp", host="127.0.0.1",
                       dashboard_address=None, silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
         client.wait_for_workers(workers, timeout=120)
         client.run(_warm)  # import the simulation in each worker before the clock starts, as a warm cluster would
