@@ -551,7 +551,7 @@ def cmd_measure(args) -> int:
     flags = {"precision": "--precision", "workers": "--workers", "dask": "--dask", "max_seeds": "--max-seeds",
              "out": "--out"}
     status = 0
-    with _in_cli_words(flags, {"seed": "--set seed"}):
+    with _in_cli_words(flags):
         try:
             answer = measure(scene, precision=args.precision, workers=args.workers, dask=args.dask,
                              max_seeds=DEFAULT_MAX_SEEDS if args.max_seeds is None else args.max_seeds,
@@ -570,7 +570,7 @@ def cmd_measure(args) -> int:
 
 def human_measurement(m: dict, out: Path | None = None) -> str:
     """`sandbox measure`'s few lines: the answer, the seeds, the model, the cost."""
-    import math
+    from .studies.measure import format_interval
 
     verb = {"rise": "RISES", "sink": "SINKS", "still": "shows no significant motion"}[m["direction"]]
     k, target = m["seeds_used"], f"±{100 * m['precision']:g} %"
@@ -580,10 +580,9 @@ def human_measurement(m: dict, out: Path | None = None) -> str:
     elif m["ci95_mm_s"] is None:
         answer = f"{m['scene']}: v = {m['velocity_mm_s']:+.3g} mm/s from {seeds} (no interval from one seed)"
     else:
-        rel, half = m["rel_ci95"], m["ci95_mm_s"]
-        places = max(0, 1 - math.floor(math.log10(half))) if half > 0 else 2  # two significant digits of the CI
+        rel = m["rel_ci95"]
         share = "" if m["direction"] == "still" or rel is None else f", ±{100 * rel:.1f} %"
-        answer = (f"{m['scene']}: the intruder {verb}: v = {m['velocity_mm_s']:+.{places}f} ± {half:.{places}f} mm/s "
+        answer = (f"{m['scene']}: the intruder {verb}: v = {format_interval(m['velocity_mm_s'], m['ci95_mm_s'])} mm/s "
                   f"(95 % CI of the mean of {k} {seeds}{share})")
     rule = {"precision": f"target {target} reached",
             "still": (f"indistinguishable from zero: the interval holds 0 and is within ±{m['still_below_mm_s']:.3g}"

@@ -10,7 +10,9 @@ fitted velocity is null) its ``transit_velocity_mm_s`` (first to last strobe). A
 did not finish cleanly (a guard tripped, or it could not start) or gave neither ends the
 measurement: leaving it out would bias the mean towards the seeds that behaved, so
 :func:`measure` raises :class:`~sandbox.core.errors.NumericalError` with the answer over the seeds
-before it (``sandbox measure`` prints it and exits 3).
+before it (``stop_reason`` ``seed_failed``; ``sandbox measure`` prints it and exits 3). A worker
+that died (rather than the seed's run) also ends it, but is not recorded, so a resumed
+measurement runs that seed again.
 
 **The stop rule**, decided after each seed *in seed order*: the answer over the first ``k`` seeds
 is evaluated only once all ``k`` have finished, whichever finished first. With ``h`` the 95 %
@@ -95,6 +97,12 @@ def interval_direction(mean: float | None, half: float | None) -> str:
     if mean + half < 0:
         return "sink"
     return "still"
+
+
+def format_interval(mean: float, half: float) -> str:
+    """``+7.3 ± 3.0``: the half-width to two significant digits, the mean to the same decimal place."""
+    places = max(0, 1 - math.floor(math.log10(half))) if half > 0 and math.isfinite(half) else 2
+    return f"{mean:+.{places}f} ± {half:.{places}f}"
 
 
 def decide(values: list[float], precision: float, still_below_mm_s: float, max_seeds: int,
@@ -340,16 +348,18 @@ def pool_seeds(executor, *, first_seed: int, precision: float, max_seeds: int, s
                 stop = decide(values, precision, still_below_mm_s, max_seeds, min_seeds)
                 if stop:
                     break
+            if not stop:
+                capacity = executor.capacity
+                while executor.running < capacity and next_index < max_seeds:
+                    seed = first_seed + next_index
+                    next_index += 1
+                    if seed not in results:
+                        executor.submit(seed, *job(seed))
             if progress is not None:
-                _draw(progress, history, executor.running, precision, max_seeds, min_seeds, stop is not None)
+                _draw(progress, history, 0 if stop else executor.running, precision, max_seeds, min_seeds,
+                      stop is not None)
             if stop:
                 break
-            capacity = executor.capacity
-            while executor.running < capacity and next_index < max_seeds:
-                seed = first_seed + next_index
-                next_index += 1
-                if seed not in results:
-                    executor.submit(seed, *job(seed))
             for seed, ok, raw in executor.wait():
                 results[seed] = finish(seed, ok, raw)
                 ran_now += 1
@@ -368,15 +378,14 @@ def _draw(bar: Progress, history: list[dict], running: int, precision: float, ma
     k = len(history)
     if not history or history[-1]["ci95_mm_s"] is None:
         projected = min_seeds
-        note = f"{k} seeds"
+        note = f"{k} seed{'' if k == 1 else 's'}"
     else:
         h = history[-1]
         rel = h["rel_ci95"]
         # seeds needed if the spread holds: the half-width shrinks as 1/√k
         projected = k if rel is None or rel <= precision else k * (rel / precision) ** 2
         share = f"±{100 * rel:.0f} %" if rel is not None and math.isfinite(rel) else "±inf %"
-        note = (f"{k} seeds: {h['velocity_mm_s']:+.3g} ± {h['ci95_mm_s']:.2g} mm/s ({share}, "
-                f"target ±{100 * precision:g} %)")
+        note = f"{k} seeds: {format_interval(h['velocity_mm_s'], h['ci95_mm_s'])} mm/s ({share}, target ±{100 * precision:g} %)"
     if running:
         note += f", {running} running"
     bar.total = max(1e-12, min(max_seeds, max(projected, k + (0 if final else 1))))

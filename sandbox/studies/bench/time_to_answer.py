@@ -6,7 +6,8 @@ per core and on a loopback Dask cluster of as many single-threaded worker proces
 (:mod:`.baselines`: a first-attempt pymunk script and Box2D v3, both from the sandbox's own bed)
 run through the same loop and rule on as many processes. Every engine has the machine to itself,
 one after another. Each run also stops on its own once its velocity is known to the target
-(``tracker.stop_rel_ci95``), as in the earlier sequential form of this benchmark.
+(``tracker.stop_rel_ci95``), as in the earlier sequential form of this benchmark. Order: the
+sandbox on one worker, on every core, the peers, then Dask.
 
 The speed-up is the one-worker time over the every-core time for the same answer (the same seeds,
 velocities, mean and interval: the rule is decided in seed order); the target is ≤ 0.55× on two
@@ -44,11 +45,12 @@ def run(quick: bool, out: Path) -> dict:
     for key, workers in (("sandbox_1_worker", 1), ("sandbox", cores)):
         answers[key] = measure(scene, precision=target, workers=workers, max_seeds=max_seeds)
         results[key] = _entry(answers[key], workers, ENGINES["sandbox"][1])
-    answers["sandbox_dask"] = _on_dask(measure, scene, target, cores, max_seeds, quick)
-    results["sandbox_dask"] = _entry(answers["sandbox_dask"], cores, ENGINES["sandbox"][1] + ", on Dask")
     for engine in ENGINES:
         if engine != "sandbox":
             results[engine] = _levels(measure_engine(engine, scene, target, cores, max_seeds))
+    # last: local workers are forked from this process, which is best done before Dask has started threads in it
+    answers["sandbox_dask"] = _on_dask(measure, scene, target, cores, max_seeds, quick)
+    results["sandbox_dask"] = _entry(answers["sandbox_dask"], cores, ENGINES["sandbox"][1] + ", on Dask")
 
     def same(a, b) -> bool:
         return a.seeds == b.seeds and a.velocities_mm_s == b.velocities_mm_s and a.stop_reason == b.stop_reason
