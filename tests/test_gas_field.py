@@ -91,7 +91,7 @@ def test_pressure_in_a_closed_packing_decays_by_diffusion(bed):
     # τ = 4 H² ε μ / (π² k P0) (the gas's pressure diffusion, D = kP0/(εμ))
     spacing, k0, dt = 0.0015, 5e-11, 1e-4
     field, state = _field(_square_packing(WIDTH, bed, spacing), spacing, bed=bed, dt=dt, headroom_m=1e-9,
-                          permeability_m2=k0)
+                          permeability_m2=k0, cell_bead_diameters=1.5)
     height = field.grid_height_m
     assert height == pytest.approx(bed, abs=field.h)
     y = (np.arange(field.ny) + 0.5) * field.h

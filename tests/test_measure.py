@@ -70,9 +70,9 @@ def test_out_resumes_without_rerunning_finished_seeds(tmp_path):
     with open(out / "results.csv", newline="") as handle:
         recorded = {row["seed"]: row["task_id"] for row in csv.DictReader(handle)}
     assert {"0", "1", "2"} <= set(recorded)
-    code, again, _ = _cli([*argv, "--precision", "0.3", "--max-seeds", "20"])
+    code, again, _ = _cli([*argv, "--precision", "0.01", "--max-seeds", "5"])  # two more seeds
     again = json.loads(again)
-    assert code == 0 and again["stop_reason"] == "precision" and again["seeds_used"] > 3
+    assert code == 0 and again["stop_reason"] == "max_seeds" and again["seeds_used"] == 5
     assert again["seeds_recorded"] >= 3 and again["velocities_mm_s"][:3] == first["velocities_mm_s"]
     with open(out / "results.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
@@ -82,7 +82,7 @@ def test_out_resumes_without_rerunning_finished_seeds(tmp_path):
     assert {row["seed"]: row["task_id"] for row in rows if row["seed"] in recorded} == recorded
     assert json.loads((out / "measure.json").read_text()) == again
     # the same command once more runs nothing and gives the same answer
-    code, third, err = _cli([*argv, "--precision", "0.3", "--max-seeds", "20"])
+    code, third, err = _cli([*argv, "--precision", "0.01", "--max-seeds", "5"])
     third = json.loads(third)
     assert code == 0 and third["seeds_run_now"] == 0 and third["seeds_recorded"] == again["seeds_used"]
     assert {k: third[k] for k in ("seeds", "velocities_mm_s", "velocity_mm_s", "ci95_mm_s")} == \

@@ -91,9 +91,6 @@ INTRUDER_POINTS = 128
 # equation (2) by the intruder's shape: (displaced-volume factor, Darcy-drag factor). A disc (2D) feels
 # 2 V(−G) − (V/K) U; a sphere (3D potential flow, p = (G r + B/r²) cos θ) feels 1.5 V(−G) − (V/2K) U.
 INTRUDER_SHAPES = {"disc": (2.0, 1.0), "sphere": (1.5, 0.5)}
-import os as _os  # SCRATCH-ONLY
-if _os.environ.get("SANDBOX_SCRATCH_DISC"):
-    INTRUDER_SHAPES["disc"] = tuple(float(v) for v in _os.environ["SANDBOX_SCRATCH_DISC"].split(","))
 ANNULUS_RADIUS = 2.0  # beads within this many intruder radii of its centre share its correction
 
 

@@ -113,7 +113,7 @@ def summarise(rows: list[dict], gamma: float, frequency_hz: float) -> list[dict]
     for config in configs:
         mine = [r for r in rows if r["config"] == config]
 
-        def mean(key, pull):
+        def mean(key, pull, mine=mine):
             values = [r[key] for r in mine if r["pull"] == pull and r[key] is not None]
             return float(np.mean(values)) if values else float("nan")
 
@@ -169,7 +169,7 @@ def headline(result: dict) -> str:
     for config in dict.fromkeys(r["config"] for r in result["table"]):
         rows = [r for r in result["table"] if r["config"] == config]
 
-        def listed(key, fmt):
+        def listed(key, fmt, rows=rows):
             return ", ".join(format(r[key], fmt) for r in rows)
 
         parts.append(f"{config}: ν active {listed('nu_active_per_s', '.0f')} s⁻¹, kept {listed('kept_fraction', '.2f')}, "
