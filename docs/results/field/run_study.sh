@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# The resolved gas field study (issue 11): every figure in docs/results/field* comes from these commands.
+# Each sweep resumes where it stopped if interrupted. About 1.5 h on 2 cores.
+set -euo pipefail
+cd "$(dirname "$0")/../../.."
+RATIOS=0.2,0.35,0.5,0.8,2,3,5
+SCENE=reverse_buoyancy_light           # the field model, effective grain 330 µm (see README.md here)
+COMMON=(--set intruder.start_depth=0.5 --set duration_s=20 --quiet)
+# 1. velocity against density ratio: the main result
+sandbox sweep $SCENE --ratios $RATIOS --seeds 4 "${COMMON[@]}" --out docs/results/field/main
+# 2. the drive: F against Γ (4.7 is the main study)
+sandbox sweep $SCENE --ratios 0.2,0.5,2,5 --seeds 2 --vary shaking.gamma=3,7,10 "${COMMON[@]}" \
+    --out docs/results/field/gamma
+# 3. the effective grain size: the paper's 230 µm and 460 µm beside the main study's 330 µm
+sandbox sweep $SCENE --ratios 0.2,0.5,0.8,2,5 --seeds 3 --vary gas.grain_diameter_m=230e-6,460e-6 "${COMMON[@]}" \
+    --out docs/results/field/grain
+# 4. the bed: bead friction, a 20 % polydisperse bed, a sphere's gas force, a heavy intruder started deep
+sandbox sweep $SCENE --ratios 0.2,0.5,2,5 --seeds 2 --vary beads.friction=0.1,0.3 "${COMMON[@]}" \
+    --out docs/results/field/friction
+sandbox sweep $SCENE --ratios 0.2,0.5,2,5 --seeds 2 --set beads.radius_spread=0.2 "${COMMON[@]}" \
+    --out docs/results/field/polydisperse
+sandbox sweep $SCENE --ratios 0.2,0.5,2,5 --seeds 2 --set gas.intruder_shape=sphere "${COMMON[@]}" \
+    --out docs/results/field/sphere
+sandbox sweep $SCENE --ratios 2,3,5 --seeds 3 --set intruder.start_depth=0.85 --set duration_s=20 --quiet \
+    --out docs/results/field/heavy_deep
+# 5. vacuum, tapping and the radius with the same bed and protocol
+sandbox sweep ${SCENE}_vacuum --ratios 0.2,0.5,2,5 --seeds 2 "${COMMON[@]}" --out docs/results/field/vacuum
+sandbox sweep $SCENE --ratios 0.2,0.5,2,5 --seeds 2 --set shaking.waveform=tap --set shaking.frequency_hz=4 \
+    --set shaking.gamma=12 --set shaking.tap_duration_s=0.06 "${COMMON[@]}" --out docs/results/field/tapping
+sandbox sweep $SCENE --ratios 0.2,5 --seeds 2 --vary intruder.radius_m=0.01,0.015 "${COMMON[@]}" \
+    --out docs/results/field/radius
+# 6. an intruder of 10 bead diameters (2800 beads of half the radius; a shorter run: 4x the cost)
+sandbox sweep $SCENE --ratios 0.2,0.5,2,5 --seeds 1 --set beads.radius_m=0.00125 --set beads.count=2800 \
+    --set solver.dt_s=0.00025 --set intruder.start_depth=0.5 --set duration_s=12 --quiet \
+    --out docs/results/field/fine_beads
