@@ -106,16 +106,18 @@ def displacement_into_phase_exact(gamma: float, frequency_hz: float, nu0_per_s: 
     if alpha == 0.0:
         return np.zeros_like(elapsed) if elapsed.ndim else 0.0
     w = 2 * math.pi * frequency_hz
-    a = g * (density_ratio - 1.0) / density_ratio
     k = nu0_per_s / density_ratio
-    d = k * k + w * w
+    # written with a/k = g(ρi − ρm)/ν0 and r = ω/k, so a stiff phase (k → ∞: a very light intruder,
+    # a huge ν0) neither overflows nor cancels
+    a_over_k = g * (density_ratio - 1.0) / nu0_per_s
+    r = w / k
     t0 = -alpha / w
 
     def particular_velocity(t):
-        return a * (gamma * (k * np.cos(w * t) + w * np.sin(w * t)) / d - 1.0 / k)
+        return a_over_k * (gamma * (np.cos(w * t) + r * np.sin(w * t)) / (1.0 + r * r) - 1.0)
 
     def particular_position(t):  # antiderivative of particular_velocity
-        return a * (gamma * (k * np.sin(w * t) - w * np.cos(w * t)) / (w * d) - t / k)
+        return a_over_k * (gamma * (np.sin(w * t) - r * np.cos(w * t)) / (w * (1.0 + r * r)) - t)
 
     transient = -particular_velocity(t0) * (1.0 - np.exp(-k * elapsed)) / k
     out = particular_position(t0 + elapsed) - particular_position(t0) + transient
@@ -150,12 +152,34 @@ class ModelPrediction:
         return asdict(self)
 
 
+# RK4 needs k·h <= 0.5 on the damping term k = ν0ρm/ρi: a stiff phase (a very light intruder, a huge ν0, a very
+# slow drive) would take billions of steps. Beyond this many the exact solution of the same equation is used.
+RK4_MAX_STEPS = 20_000
+
+
+def rk4_steps_needed(gamma: float, frequency_hz: float, nu0_per_s: float, density_ratio: float) -> float:
+    """The steps :func:`cycle_displacement_rk4` takes by default (a float: it can be astronomically large)."""
+    damping = nu0_per_s / density_ratio
+    return max(400.0, math.ceil(min(2.0 * damping * active_time(gamma, frequency_hz), 1e300)))
+
+
+def integrated_cycle_displacement(gamma: float, frequency_hz: float, nu0_per_s: float, density_ratio: float) -> float:
+    """Displacement (m) over one active phase, transient kept, in bounded time.
+
+    RK4 (the general path) while it needs at most :data:`RK4_MAX_STEPS` steps, else the exact solution
+    (:func:`cycle_displacement_exact`): the same equation, so the same number to rounding.
+    """
+    if rk4_steps_needed(gamma, frequency_hz, nu0_per_s, density_ratio) <= RK4_MAX_STEPS:
+        return cycle_displacement_rk4(gamma, frequency_hz, nu0_per_s, density_ratio)
+    return float(cycle_displacement_exact(gamma, frequency_hz, nu0_per_s, density_ratio))
+
+
 def predict(gamma: float, nu0_per_s: float, density_ratio: float, frequency_hz: float = 11.7) -> ModelPrediction:
-    """Closed form and cycle-by-cycle integration of the model for one set of conditions."""
+    """Closed form and cycle-by-cycle integration of the model for one set of conditions (bounded time)."""
     active = gamma > 1.0
     F = drift_coefficient(gamma, nu0_per_s)
     v = closed_form_velocity(gamma, nu0_per_s, density_ratio)
-    per_cycle = cycle_displacement_rk4(gamma, frequency_hz, nu0_per_s, density_ratio)
+    per_cycle = integrated_cycle_displacement(gamma, frequency_hz, nu0_per_s, density_ratio)
     damping_over_omega = nu0_per_s / density_ratio / (2 * math.pi * frequency_hz)
     if not active:
         note = f"Γ = {gamma:g} <= 1: the apparent gravity never reverses, no active phase, v = 0"
