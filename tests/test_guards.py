@@ -64,3 +64,44 @@ def test_substepping_cures_the_coarse_step_and_says_so(capsys):
     assert summary["substeps"] == 6 and summary["status"] == "ok" and summary["max_overlap_ratio"] < 0.3
     assert main(["run", "smoke", "--quiet", *violent]) == 0
     assert "each 6 substeps" in capsys.readouterr().out
+
+
+# ----------------------------------------------------------------------------- guards that end the run (issue 12)
+def test_the_per_step_guard_stops_a_run_within_a_step_of_the_intruder_leaving_the_box():
+    for kick in ((0.0, 1e4), (math.inf, 0.0), (math.nan, math.nan)):
+        experiment = Experiment(load_scene("smoke"))
+        experiment.advance_to(50)
+        experiment.world.intruder.velocity = kick
+        with pytest.raises(NumericalError) as info:
+            experiment.advance_to(10_000)
+        assert experiment.world.step_count == 51, kick  # one step later, not at the next strobe (step 43 + 85)
+        assert info.value.diagnostics["guard"] in ("escaped", "non_finite")
+        assert experiment.summary()["stop_reason"] == "numerical_error"
+        experiment.world.step(100)  # a halted world never steps again
+        assert experiment.world.step_count == 51
+
+
+def test_a_very_light_intruder_in_darcy_gas_is_stable_and_a_near_massless_one_is_told_what_helps():
+    import subprocess
+    import sys
+
+    darcy = ["--set", "gas.model=darcy", "--set", "gas.permeability_m2=4e-12", "--set", "duration_s=0.5"]
+    # explicit, the intruder's own drag had a gain of ~50 per step here and ran to inf (then pymunk spun forever)
+    light = subprocess.run([sys.executable, "-m", "sandbox", "run", "smoke", "--set", "intruder.density_ratio=0.001",
+                            *darcy, "--json", "--quiet"], capture_output=True, text=True, timeout=60)
+    assert light.returncode == 0, light.stderr
+    summary = json.loads(light.stdout)
+    assert summary["status"] == "ok" and summary["escaped"] == 0
+    assert 0 < summary["intruder_end_height_m"] < 0.12
+    massless = subprocess.run([sys.executable, "-m", "sandbox", "run", "smoke", "--set", "intruder.density_ratio=1e-6",
+                               *darcy, "--quiet"], capture_output=True, text=True, timeout=60)
+    assert massless.returncode == 3 and "Traceback" not in massless.stderr
+    first = massless.stderr.strip().splitlines()[0]
+    assert "raise intruder.density_ratio" in first and "lower solver.dt_s" not in first
+
+
+def test_the_hint_names_max_travel_ratio_when_the_scene_substeps():
+    experiment = Experiment(load_scene("smoke", {"shaking.gamma": 12, "solver.dt_s": 0.002}))
+    assert experiment.world.substeps > 1
+    hint = experiment.guards.hint()
+    assert hint.startswith("lower solver.max_travel_ratio") and "does not shorten them" in hint

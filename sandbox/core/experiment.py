@@ -77,8 +77,19 @@ class Experiment:
             stop = min(target_step, self.next_strobe_step)
             if stop > world.step_count:
                 world.step(stop - world.step_count)
+            if world.halted is not None:
+                self._halted()
             if world.step_count == self.next_strobe_step:
                 self._strobe()
+
+    def _halted(self) -> None:
+        """The world's per-step guard stopped it (the intruder left the box or went non-finite): trip now."""
+        positions, velocities = self.world.all_state()
+        try:
+            self.guards.check_halted(positions, velocities, self.cycle)
+        except NumericalError as exc:
+            self.error = exc
+            raise
 
     def _strobe(self) -> None:
         world = self.world

@@ -27,6 +27,13 @@ not its own. Since the bed's acceleration is carried by the space's gravity (eve
 
     F_corr = (ρm − ρi) V_i a_bed.                                                (3)
 
+The intruder's own term is implicit. Its velocity is part of v̄ (weight w_i, its share of the solid's
+area), and the gas accelerates it by (ρm/ρi)·a_bed in all, so explicitly its own velocity feeds back
+with a gain (ρm/ρi)·rate·w_i·dt per step: beyond 2 (a very light intruder: ρi/ρm = 1e-3 on the shipped
+heavy scene gives 39) the explicit step diverges. Solving for the intruder's end-of-step velocity
+instead gives its gas acceleration a_i = (ρm/ρi)·a_bed / (1 + s), s = (ρm/ρi)·rate·w_i·dt, stable at any
+ratio; :func:`intruder_gas_coefficient` returns the force per unit a_bed that makes it so.
+
 ``held`` (the low-permeability limit, β → ∞)
     The bed cannot lift off the base: while g_eff > 0 the pressure gradient exactly cancels
     it on the bed (a_bed = −g_eff, grains float weightless) and the intruder feels
@@ -93,6 +100,11 @@ class DarcyGas:
         self.dt = dt_s
         self._rate = -math.expm1(-beta_per_s * dt_s) / dt_s  # (1 − e^{−β dt})/dt → β for small β dt
 
+    @property
+    def rate_per_s(self) -> float:
+        """The drag rate applied per step, (1 − e^{−β dt})/dt: a_bed = −rate · v̄."""
+        return self._rate
+
     def bed_acceleration(self, g_eff: float, mean_velocity: float) -> float:
         return -self._rate * mean_velocity
 
@@ -144,3 +156,14 @@ def intruder_correction_force(bulk_density_kg_m3: float, intruder_density_kg_m3:
     """Equation (3): (ρm − ρi) V_i a_bed, in N."""
     return (bulk_density_kg_m3 - intruder_density_kg_m3) * volume_m3 * bed_acceleration
 
+
+
+def intruder_gas_coefficient(bulk_density_kg_m3: float, density_ratio: float, volume_m3: float,
+                             stiffness: float = 0.0) -> float:
+    """The intruder's correction force per unit bed acceleration, in kg: F = coefficient · a_bed.
+
+    Explicit (``stiffness`` 0): equation (3), (ρm − ρi) V_i. With its own term implicit, its gas acceleration is
+    (ρm/ρi)·a_bed/(1 + s), so F = m_i ((ρm/ρi)/(1 + s) − 1) a_bed = ρm V_i (1/(1 + s) − ρi/ρm) a_bed, where
+    s = (ρm/ρi)·rate·w_i·dt is the gain of its own velocity on itself through v̄ in one step.
+    """
+    return bulk_density_kg_m3 * (1.0 / (1.0 + stiffness) - density_ratio) * volume_m3

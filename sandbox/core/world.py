@@ -29,7 +29,7 @@ import pymunk
 import pymunk.batch
 
 from .drive import STANDARD_GRAVITY
-from .gas import NoGas, SolidVelocityProbe, make_gas
+from .gas import NoGas, SolidVelocityProbe, intruder_gas_coefficient, make_gas
 from .geometry import intruder_start, lattice_pitch, lattice_sites
 from .scene import Scene
 
@@ -122,6 +122,11 @@ class World:
             self.space, np.append(self._bead_rows, self._intruder_row),
             np.append(self.bead_radii, self.scene.intruder.radius_m), self._batch_rows)
         self._intruder_gas_factor = 0.0
+        # the per-step guard: the intruder's centre must stay inside the box (as the strobe's escape guard
+        # counts it); a comparison with NaN is false, so a non-finite state stops it too
+        tol = scene.guards.escape_tolerance_ratio * self.mean_bead_radius
+        self._inside = (-tol, scene.box.width_m + tol, -tol, scene.box.height_m + tol)
+        self.halted: dict | None = None  # set when the per-step guard stopped the stepping
         if settle:
             self.settle()
 
@@ -251,9 +256,14 @@ class World:
         self.intruder.mass = mass
         self.intruder.moment = pymunk.moment_for_circle(mass, 0, radius)
         self.density_ratio = density_ratio
-        # (ρm − ρi) V_i: the gas's correction force on the intruder per unit bed acceleration
+        # the gas's correction force on the intruder per unit bed acceleration: (ρm − ρi) V_i, with the
+        # intruder's own drag implicit for the Darcy gas (see sandbox/core/gas.py), so a light one stays stable
         volume = math.pi * radius**2 * self.scene.box.depth_m
-        self._intruder_gas_factor = self.bulk_density_kg_m3 * (1.0 - density_ratio) * volume
+        stiffness = 0.0
+        if self.gas.name == "darcy":
+            weight = float(self._velocity_probe.weights[self._intruder_row])
+            stiffness = self.gas.rate_per_s / density_ratio * weight * self.physics_dt
+        self._intruder_gas_factor = intruder_gas_coefficient(self.bulk_density_kg_m3, density_ratio, volume, stiffness)
 
     def set_gamma(self, gamma: float) -> None:
         """Change the drive's Γ (same waveform and frequency); the phase carries on from the step count."""
@@ -270,20 +280,43 @@ class World:
 
     def step(self, steps: int = 1) -> None:
         """Advance ``steps`` scene steps (each ``substeps`` physics steps). The drive is evaluated
-        from the integer physics-step count, never from an accumulated time."""
+        from the integer physics-step count, never from an accumulated time.
+
+        After every physics step the intruder's centre is checked (finite, inside the box): when it is
+        not, stepping stops there and :attr:`halted` says where and when (the experiment's guards then
+        stop the run). Nothing steps a halted world.
+        """
+        if self.halted is not None:
+            return
         first = self.step_count * self.substeps
         count = steps * self.substeps
         if self.gas.name == "field":
-            self._physics_steps_with_field(first, count)
+            done = self._physics_steps_with_field(first, count)
         elif self.gas.name != "none":
-            self._physics_steps_with_gas(first, count)
+            done = self._physics_steps_with_gas(first, count)
         else:
-            self._physics_steps(first, count)
+            done = self._physics_steps(first, count)
+        if done < count:
+            self.step_count += -(-done // self.substeps)
+            x, y = self.intruder.position
+            vx, vy = self.intruder.velocity
+            self.halted = {"physics_step": first + done, "time_s": (first + done) * self.physics_dt,
+                           "intruder_x_m": x, "intruder_y_m": y - self.box_offset_m(), "intruder_vx_m_s": vx,
+                           "intruder_vy_m_s": vy - self.box_velocity_m_s()}
+            return
         self.step_count += steps
 
-    def _physics_steps(self, first: int, count: int) -> None:
+    def _outside(self, y_box: float) -> bool:
+        """True when the intruder's centre is not inside the box (or not finite). ``y_box``: the box's height."""
+        x, y = self.intruder.position
+        x0, x1, y0, y1 = self._inside
+        return not (x0 < x < x1 and y0 < y - y_box < y1)
+
+    def _physics_steps(self, first: int, count: int) -> int:
+        """Returns the physics steps taken: ``count``, or fewer when the intruder left the box."""
         space_step = self.space.step
         dt = self.physics_dt
+        outside = self._outside
         if self.frame == "container":
             apparent_gravity = self.drive.apparent_gravity_at
             space = self.space
@@ -291,6 +324,8 @@ class World:
                 # midpoint of the step: second-order accurate velocity for a time-varying g
                 space.gravity = (0.0, apparent_gravity((n + 0.5) * dt))
                 space_step(dt)
+                if outside(0.0):
+                    return n - first + 1
         else:
             box = self._box_body
             displacement = self.drive.displacement_at
@@ -300,14 +335,18 @@ class World:
                 box.position = (0.0, y_now)
                 box.velocity = (0.0, (y_next - y_now) / dt)
                 space_step(dt)
+                if outside(y_next):
+                    return n - first + 1
+        return count
 
-    def _physics_steps_with_gas(self, first: int, count: int) -> None:
+    def _physics_steps_with_gas(self, first: int, count: int) -> int:
         """As :meth:`_physics_steps`, plus the gas: the bed's acceleration rides on gravity, the intruder gets its correction."""
         space, dt, gas, intruder = self.space, self.physics_dt, self.gas, self.intruder
         apparent_gravity = self.drive.apparent_gravity_at
         displacement = self.drive.displacement_at
         probe = self._velocity_probe.mean_vertical_velocity if gas.needs_state else None
         factor = self._intruder_gas_factor
+        outside = self._outside
         lab = self.frame == "lab"
         box = self._box_body
         y_next = displacement(first * dt) if lab else 0.0
@@ -321,12 +360,17 @@ class World:
             else:
                 box_velocity = 0.0
             relative = probe() - box_velocity if probe is not None else 0.0
+            if not -1e30 < relative < 1e30:  # a disc went non-finite: stop before the spatial hash sees it
+                return n - first
             bed_acceleration = gas.bed_acceleration(g_eff, relative)
             space.gravity = (0.0, (-self.gravity if lab else g_eff) + bed_acceleration)
             intruder.force = (0.0, factor * bed_acceleration)
             space.step(dt)
+            if outside(y_next):
+                return n - first + 1
+        return count
 
-    def _physics_steps_with_field(self, first: int, count: int) -> None:
+    def _physics_steps_with_field(self, first: int, count: int) -> int:
         """As :meth:`_physics_steps`, with the resolved gas field setting every body's force each step."""
         space, dt, gas, intruder = self.space, self.physics_dt, self.gas, self.intruder
         lab = self.frame == "lab"
@@ -346,6 +390,9 @@ class World:
             gas.apply(self._read_bodies(), y_now, box_velocity, intruder.mass)
             gas.push(space)
             space.step(dt)
+            if self._outside(y_next):
+                return n - first + 1
+        return count
 
     # ------------------------------------------------------------------ observation
     def box_offset_m(self, t: float | None = None) -> float:
