@@ -22,7 +22,7 @@ from pathlib import Path
 from .core.errors import InputError, NumericalError, invalid
 from .core.model import LineFit, ModelPrediction, predict
 from .core.model import fit_line as _fit_line
-from .core.outputs import clean_for_json, write_csv, write_json
+from .core.outputs import check_writable, clean_for_json, output_dir, write_csv, write_json
 from .core.scene import Scene, load_scene
 from .core.summary import RunSummary, Trajectory
 from .studies.sweep import sweep
@@ -30,7 +30,8 @@ from .studies.sweep import sweep
 __all__ = ["fit_line", "load_scene", "model", "run", "sweep"]
 
 
-def run(scene: Scene | str | Path, *, out: str | Path | None = None, progress: bool = False) -> RunSummary:
+def run(scene: Scene | str | Path, *, out: str | Path | None = None, progress: bool = False,
+        allow_long: bool = False) -> RunSummary:
     """Shake ``scene`` and measure the intruder until its answer is known; returns the :class:`RunSummary`.
 
     ``scene``: a :class:`Scene` (from :func:`load_scene` or :func:`scene_from_dict`), a shipped scene's
@@ -41,7 +42,13 @@ def run(scene: Scene | str | Path, *, out: str | Path | None = None, progress: b
 
     A tripped guard (NaN, escaped discs, runaway overlap or energy) raises :class:`NumericalError`,
     after ``out`` was written; its ``summary`` attribute holds the run up to that point.
+
+    Before anything runs, the work is estimated (steps × discs, settling included) and a run that
+    cannot finish within a day raises :class:`~sandbox.core.budget.BudgetError` (an :class:`InputError`)
+    saying which field to change; ``allow_long=True`` runs it anyway. ``out`` is checked for writing
+    first, too; a write that fails (a full disk) raises :class:`InputError` naming the file.
     """
+    from .core.budget import check_run
     from .core.experiment import Experiment
 
     if not isinstance(scene, Scene):
@@ -51,6 +58,8 @@ def run(scene: Scene | str | Path, *, out: str | Path | None = None, progress: b
         if out.exists() and not out.is_dir():
             raise InputError(f"out = {str(out)!r}: exists and is not a directory", field="out", value=str(out),
                              detail="exists and is not a directory")
+        check_writable(out)
+    check_run(scene, allow_long)
     experiment = Experiment(scene)
     error = None
     try:
@@ -59,8 +68,9 @@ def run(scene: Scene | str | Path, *, out: str | Path | None = None, progress: b
         error = exc
     summary = experiment.result()
     if out is not None:
-        write_csv(out / "trajectory.csv", list(Trajectory.COLUMNS), summary.trajectory.rows())
-        write_json(out / "summary.json", clean_for_json(summary.to_dict()))
+        with output_dir(out):
+            write_csv(out / "trajectory.csv", list(Trajectory.COLUMNS), summary.trajectory.rows())
+            write_json(out / "summary.json", clean_for_json(summary.to_dict()))
     if error is not None:
         error.summary = summary
         raise error

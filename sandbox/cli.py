@@ -25,6 +25,51 @@ class _Parser(argparse.ArgumentParser):
         raise InputError(f"{self.prog}: {message} (see {self.prog} --help)")
 
 
+ALLOW_LONG_HELP = "run it even when the estimated work exceeds a day (see README, Exit codes)"
+
+
+def _add_allow_long(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--allow-long", action="store_true", help=ALLOW_LONG_HELP)
+
+
+class _StdoutError(Exception):
+    """Writing to standard output failed (a full device, a closed terminal): said as an I/O error, exit 2."""
+
+
+class _Stdout:
+    """``sys.stdout`` with its write errors told apart from every other OSError (which name their files)."""
+
+    def __init__(self, stream):
+        self._stream = stream
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise _StdoutError(exc.strerror or str(exc)) from None
+
+    def flush(self):
+        try:
+            return self._stream.flush()
+        except BrokenPipeError:
+            raise
+        except OSError as exc:
+            raise _StdoutError(exc.strerror or str(exc)) from None
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+class _Terminated(BaseException):
+    """SIGTERM, raised in the main thread so cleanups run (the sweep's lock, the worker pool)."""
+
+
+def _on_sigterm(signum, frame):
+    raise _Terminated()
+
+
 def _add_scene_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scene", help="a shipped scene name (see `sandbox list`) or a path to a TOML file")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
@@ -36,7 +81,10 @@ def _add_quiet(parser: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
     parser = _Parser(prog="sandbox", description="A shaken box of discs: does the intruder rise or sink, and how fast?")
+    parser.add_argument("--version", action="version", version=f"sandbox {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     sub.add_parser("list", help="one line per shipped scene")
@@ -48,6 +96,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scene_args(run)
     run.add_argument("--out", type=Path, help="directory for trajectory.csv and summary.json")
     run.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+    _add_allow_long(run)
     _add_quiet(run)
 
     model = sub.add_parser("model", help="the paper's reverse-buoyancy model, or a fit of it to measured points")
@@ -77,6 +126,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--no-trail", action="store_true", help="no intruder trail")
     render.add_argument("--no-hud", action="store_true", help="no text overlay")
     render.add_argument("--no-plot", action="store_true", help="no inset plot")
+    _add_allow_long(render)
     _add_quiet(render)
 
     view = sub.add_parser("view", help="interactive window: pause, step, reset, change ρi/ρm and Γ live")
@@ -84,6 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
     view.add_argument("--size", default="1280x720", help="window size (default 1280x720)")
     view.add_argument("--fps", type=float, default=60.0, help="frame rate (default 60)")
     view.add_argument("--frames", type=int, help="quit after this many frames (scripted captures, tests)")
+    _add_allow_long(view)
 
     bench = sub.add_parser("bench", help="benchmarks: validation, pareto, time-to-answer, overhead, scaling")
     bench.add_argument("names", nargs="*", metavar="NAME", help="cases to run (default: all; see --list)")
@@ -99,6 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     stress.add_argument("--workers", type=int, help="worker processes (default: one per core)")
     stress.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a field in every cell (repeatable)")
+    _add_allow_long(stress)
     _add_quiet(stress)
 
     sweep = sub.add_parser("sweep", help="density ratios x seeds (x varied fields): results.csv, fit.json, "
@@ -112,26 +164,62 @@ def build_parser() -> argparse.ArgumentParser:
     where.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
     where.add_argument("--dask", metavar="ADDRESS", help="submit to an existing Dask scheduler, e.g. tcp://host:8786")
     sweep.add_argument("--out", type=Path, required=True, help="directory for results.csv, fit.json, comparison.png")
+    _add_allow_long(sweep)
     _add_quiet(sweep)
     return parser
 
 
+def _error_line(message: str) -> str:
+    """``sandbox: error: MESSAGE``, or ``sandbox run: error: ...`` when the message already names its command."""
+    head, sep, rest = message.partition(": ")
+    if sep and (head == "sandbox" or head.startswith("sandbox ")) and " " not in head.removeprefix("sandbox "):
+        return f"{head}: error: {rest}"
+    return f"sandbox: error: {message}"
+
+
+def _silence_stdout() -> None:
+    """Point fd 1 at /dev/null so the interpreter's last flush at exit has nowhere to fail."""
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
+    import signal
+    import threading
+
+    real_stdout = sys.stdout
+    sys.stdout = _Stdout(real_stdout)
+    previous = None
+    if threading.current_thread() is threading.main_thread():
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         args = build_parser().parse_args(argv)
         status = COMMANDS[args.command](args)
-        sys.stdout.flush()  # a closed pipe shows here, not as a message at interpreter exit
+        sys.stdout.flush()  # a closed pipe or a full device shows here, not as a message at interpreter exit
         return status
     except InputError as exc:
-        print(f"sandbox: error: {cli_message(exc)}", file=sys.stderr)
+        print(_error_line(cli_message(exc)), file=sys.stderr)
+        return EXIT_INPUT
+    except _StdoutError as exc:
+        print(f"sandbox: error: standard output: cannot write ({exc})", file=sys.stderr)
+        _silence_stdout()
         return EXIT_INPUT
     except BrokenPipeError:
         # the reader left (`sandbox list | head -1`): stop quietly, as command-line tools do
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        _silence_stdout()
         return 141  # 128 + SIGPIPE, what a shell reports for a tool killed by the pipe
     except KeyboardInterrupt:
         print("sandbox: interrupted", file=sys.stderr)
         return 130
+    except _Terminated:
+        print("sandbox: terminated", file=sys.stderr)
+        return 143  # 128 + SIGTERM
+    finally:
+        sys.stdout = real_stdout
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 # ----------------------------------------------------------------------------- the library's errors, in flags
@@ -141,12 +229,23 @@ def cli_message(exc: InputError, flags: dict[str, str] | None = None, overrides:
     ``flags`` maps the library's argument names to flags (``{"seeds": "--seeds"}``); ``overrides`` maps
     dotted fields to how this command set them (``--set FIELD`` unless said otherwise).
     """
+    from .core.budget import ALLOW, BudgetError
+
     if exc.override and exc.source is not None:
         given = (overrides or {}).get(exc.field, f"--set {exc.field}")
-        return f"{exc.source} ({given}): {exc.detail}"
-    if exc.source is None and exc.field in (flags or {}):
-        return f"{flags[exc.field]} {_shown(exc.value)}: {exc.detail}"
-    return str(exc)
+        text = f"{exc.source} ({given}): {exc.detail}"
+    elif exc.source is None and exc.field in (flags or {}):
+        detail = exc.detail
+        prefix = f"{exc.field} = "
+        if isinstance(exc, BudgetError) and detail.startswith(prefix):  # "fps = 1e+09: about ..." -> "--fps 1e+09: ..."
+            detail = detail.split(": ", 1)[1].replace(f"lower {exc.field}", f"lower {flags[exc.field]}").replace(
+                f"raise {exc.field}", f"raise {flags[exc.field]}")
+        text = f"{flags[exc.field]} {_shown(exc.value)}: {detail}"
+    else:
+        text = str(exc)
+    if isinstance(exc, BudgetError):
+        text = text.replace(ALLOW, "--allow-long runs it anyway")
+    return text
 
 
 def _shown(value: Any) -> str:
@@ -270,7 +369,7 @@ def cmd_run(args) -> int:
     status = 0
     with _in_cli_words({"out": "--out"}):
         try:
-            summary = run(scene, out=args.out, progress=not args.quiet)
+            summary = run(scene, out=args.out, progress=not args.quiet, allow_long=args.allow_long)
         except NumericalError as exc:
             print(f"sandbox: numerical trouble in {scene.name}: {exc}", file=sys.stderr)
             summary = exc.summary
@@ -402,9 +501,12 @@ def _render_panels(args):
     return scenes, labels
 
 
+RENDER_FLAGS = {"fps": "--fps", "speed": "--speed", "duration_s": "--duration", "out": "--out"}
+
+
 def cmd_render(args) -> int:
     from .core.experiment import Experiment
-    from .show.video import render_video
+    from .show.video import check_render, render_video
 
     _positive("--fps", args.fps)
     _positive("--speed", args.speed)
@@ -413,11 +515,16 @@ def cmd_render(args) -> int:
     scenes, labels = _render_panels(args)
     if args.out.exists() and args.out.suffix.lower() not in (".mp4", ".gif") and not args.out.is_dir():
         raise InputError(f"--out {args.out}: allowed: a .mp4 or .gif file, or a directory for PNG frames")
+    with _in_cli_words(RENDER_FLAGS):
+        plan = check_render(scenes, args.out, args.fps, size, args.speed, args.duration, args.allow_long)
+    if plan["warning"]:
+        print(f"sandbox: warning: {plan['warning']}", file=sys.stderr)
     experiments = [Experiment(scene) for scene in scenes]
     try:
-        figures = render_video(experiments, labels, args.out, fps=args.fps, size=size, speed=args.speed,
-                               view=args.view, duration_s=args.duration, progress=not args.quiet,
-                               trail=not args.no_trail, hud=not args.no_hud, plot=not args.no_plot)
+        with _in_cli_words(RENDER_FLAGS):
+            figures = render_video(experiments, labels, args.out, fps=args.fps, size=size, speed=args.speed,
+                                   view=args.view, duration_s=args.duration, progress=not args.quiet,
+                                   trail=not args.no_trail, hud=not args.no_hud, plot=not args.no_plot)
     except NumericalError as exc:
         print(f"sandbox: numerical trouble while rendering: {exc}", file=sys.stderr)
         return EXIT_NUMERICAL
@@ -428,14 +535,21 @@ def cmd_render(args) -> int:
 
 
 def cmd_view(args) -> int:
+    from .core.budget import check_run
+
     scene = _load(args)
     size = parse_size(args.size)
     _positive("--fps", args.fps)
     if args.frames is not None and args.frames < 1:
         raise InputError(f"--frames {args.frames}: allowed: an integer >= 1")
-    import pygame
+    check_run(scene, args.allow_long, shaking_s=0.0)  # building and settling the bed; the shaking is live
+    from .show.viewer import Viewer, display_problem
 
-    from .show.viewer import Viewer
+    problem = display_problem()  # before the bed is built: without a display the window would never show
+    if problem:
+        raise InputError(f"sandbox view: cannot open a window: {problem}; use `sandbox render` for headless "
+                         "video (or SDL_VIDEODRIVER=dummy with --frames N for a scripted run)")
+    import pygame
 
     try:
         Viewer(scene, size=size, fps=args.fps).run(frames=args.frames)
@@ -478,8 +592,9 @@ def cmd_stress(args) -> int:
 
     overrides = parse_overrides(args.overrides)
     load_scene("smoke", overrides)  # refuse a bad --set before any cell runs
-    summary = run_stress(args.out, quick=args.quick, workers=args.workers, progress=not args.quiet,
-                         overrides=overrides)
+    with _in_cli_words({"cells": "stress cells"}):
+        summary = run_stress(args.out, quick=args.quick, workers=args.workers, progress=not args.quiet,
+                             overrides=overrides, allow_long=args.allow_long)
     print(f"{summary['stable']} of {summary['valid']} valid cells finished cleanly "
           f"({100 * summary['stable_share']:.0f} %); tripped: "
           + ", ".join(f"{k} {v}" for k, v in summary["tripped"].items() if v)
@@ -497,11 +612,17 @@ def cmd_sweep(args) -> int:
         if isinstance(ratio, bool) or not isinstance(ratio, (int, float)) or not (ratio > 0 and ratio < float("inf")):
             raise InputError(f"--ratios {args.ratios}: {ratio!r}: allowed: finite numbers > 0")
     vary = parse_vary(args.vary)
-    flags = {"seeds": "--seeds", "workers": "--workers", "dask": "--dask", "out": "--out", "ratios": "--ratios"}
+    owned = {"intruder.density_ratio": "--ratios", "seed": "--seeds"}
+    for key, values in vary.items():
+        if key in owned:
+            raise InputError(f"--vary {key}={_shown(values)}: {key} is what {owned[key]} sets; allowed: give its "
+                             f"values with {owned[key]} and vary other fields")
+    flags = {"seeds": "--seeds", "workers": "--workers", "dask": "--dask", "out": "--out", "ratios": "--ratios",
+             **{f"vary[{key}]": f"--vary {key}" for key in vary}}
     given = {"intruder.density_ratio": "--ratios", "seed": "--seeds", **{key: f"--vary {key}" for key in vary}}
     with _in_cli_words(flags, given):
         sweep(scene, ratios=[float(r) for r in ratios], seeds=args.seeds, vary=vary, workers=args.workers,
-              dask=args.dask, out=args.out, progress=not args.quiet)
+              dask=args.dask, out=args.out, progress=not args.quiet, allow_long=args.allow_long)
     fit = json.loads((args.out / "fit.json").read_text(encoding="utf-8"))
     runs = fit["sweep"]
     print(f"{runs['runs']} runs ({runs['ran_now']} now, {runs['wall_time_s']:.1f} s wall on {runs['executor']}) "

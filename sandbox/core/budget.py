@@ -43,6 +43,7 @@ ENCODE_SECONDS_PER_PIXEL = 14e-3 / (1280 * 720)  # render.json: the MP4 export's
 FILL_SECONDS_PER_PIXEL = 0.3e-3 / (1280 * 720)  # clearing, the HUD and the inset
 TASK_OVERHEAD_S = 0.05  # a sweep's per-run bookkeeping: submit, results line with fsync, summary, trajectory
 LIMIT_S = 24 * 3600.0
+LIMIT_TEXT = "the limit is a day"
 MAX_TASKS = 10_000
 HARD_MAX_TASKS = 1_000_000
 HARD_LIMIT_DISC_STEPS = 1e18
@@ -160,10 +161,11 @@ def frames_work(frames: float, size: tuple[int, int], discs: int, video: bool) -
     return frames * per_frame
 
 
-def refuse(work: Work, why: str = "") -> BudgetError:
-    """The one-line refusal: where, the field and its value, the estimate, what to change."""
+def refuse(work: Work, why: str = "", allow: bool = True, estimate: str | None = None) -> BudgetError:
+    """The one-line refusal: where, the field and its value, the estimate, what to change (and the override)."""
     shown = _shown(work.value)
-    detail = f"{work.field} = {shown}: {work.describe()}{why}; {work.advice} ({ALLOW})"
+    tail = f" ({ALLOW})" if allow else ""
+    detail = f"{work.field} = {shown}: {work.describe() if estimate is None else estimate}{why}; {work.advice}{tail}"
     if work.source is not None:
         where = f"{work.source} (override {work.field})" if work.override else work.source
         return BudgetError(f"{where}: {detail}", field=work.field, value=work.value, source=work.source,
@@ -174,19 +176,17 @@ def refuse(work: Work, why: str = "") -> BudgetError:
 def check(work: Work, allow_long: bool = False) -> Work:
     """Raise :class:`BudgetError` unless ``work`` fits the limits (or ``allow_long``); returns ``work``."""
     if not (work.disc_steps <= HARD_LIMIT_DISC_STEPS):  # also NaN and inf
-        raise BudgetError(refuse(work, "; beyond what the step counters can count, even with allow_long").detail
-                          .replace(f" ({ALLOW})", ""), field=work.field, value=work.value)
+        raise refuse(work, " (beyond what the step counters can count, even with allow_long)", allow=False)
     if allow_long:
         return work
     if not (work.seconds <= LIMIT_S):
-        raise refuse(work, f", more than the {human_time(LIMIT_S)} a command may take")
+        raise refuse(work, f" ({LIMIT_TEXT})")
     memory = physical_memory_bytes()
     if memory is not None and work.memory_bytes > 0.5 * memory:
-        raise refuse(Work(seconds=work.seconds, summary=f"about {work.memory_bytes / 1e9:.3g} GB of memory "
-                          f"({BYTES_PER_DISC / 1e3:g} kB per disc)", field="beads.count",
-                          value=work.discs, advice="lower beads.count", source=work.source,
-                          override=work.discs_override),
-                     f", more than half of this machine's {memory / 1e9:.3g} GB")
+        discs = Work(seconds=work.seconds, summary="", field="beads.count", value=work.discs,
+                     advice="lower beads.count", source=work.source, override=work.discs_override)
+        raise refuse(discs, estimate=f"about {work.memory_bytes / 1e9:.3g} GB of memory ({BYTES_PER_DISC / 1e3:g} kB "
+                     f"per disc), more than half of this machine's {memory / 1e9:.3g} GB")
     return work
 
 
@@ -230,5 +230,4 @@ def check_many(per_run: list[tuple[Work, int]], workers: int, allow_long: bool =
         blame = Work(seconds=0, summary="", field=count_field, value=count_value, advice=f"lower {count_field}")
     summary = f"about {tasks} runs of up to ~{human_time(worst.seconds)} each"
     raise refuse(Work(seconds=wall, summary=summary, field=blame.field, value=blame.value, advice=blame.advice,
-                      cores=parallel, source=blame.source, override=blame.override),
-                 f", more than the {human_time(LIMIT_S)} a command may take")
+                      cores=parallel, source=blame.source, override=blame.override), f" ({LIMIT_TEXT})")

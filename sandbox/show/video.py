@@ -10,6 +10,7 @@ nothing half-written. No window and no display: only pygame Surfaces.
 
 from __future__ import annotations
 
+import math
 import os
 import time
 from pathlib import Path
@@ -18,12 +19,62 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 import pygame  # noqa: E402
 
-from ..core.errors import NumericalError  # noqa: E402
+from ..core import budget  # noqa: E402
+from ..core.errors import InputError, NumericalError  # noqa: E402
 from ..core.experiment import Experiment  # noqa: E402
+from ..core.outputs import output_dir  # noqa: E402
 from ..core.progress import Progress  # noqa: E402
 from .render import Renderer, frame_bytes  # noqa: E402
 
 VIDEO_SUFFIXES = (".mp4", ".gif")
+GIF_BYTES_PER_PIXEL = 0.9  # a 3 s, 30 fps, 1280x720 clip of the heavy scene was 75 MB
+GIF_WARN_BYTES = 50e6
+GIF_REFUSE_BYTES = 2e9
+
+
+def check_render(scenes, out: Path, fps: float, size: tuple[int, int], speed: float = 1.0,
+                 duration_s: float | None = None, allow_long: bool = False) -> dict:
+    """Estimate a render before anything is built: its frames, its runs, a GIF's size. Refuses what cannot finish.
+
+    Raises :class:`~sandbox.core.budget.BudgetError` (an :class:`InputError`) naming the argument or field
+    to change when the render would take more than a day (``fps``, ``speed``, ``duration_s``, or a
+    scene field such as ``beads.count``), or when a GIF would exceed 2 GB; ``allow_long`` lets both
+    through. Returns ``frames``, ``seconds``, ``gif_bytes`` and ``warning`` (a line to show, or None:
+    a GIF of more than 50 MB).
+    """
+    limit = duration_s if duration_s is not None else max(scene.duration_s for scene in scenes)
+    frames = math.floor(limit / speed * fps) + 1 if math.isfinite(limit / speed * fps) else math.inf
+    kind = Path(out).suffix.lower()
+    runs = [budget.check(budget.run_work(scene, shaking_s=duration_s), allow_long) for scene in scenes]
+    discs = sum(scene.beads.count + 1 for scene in scenes)
+    drawing = budget.frames_work(frames, size, discs, video=kind in VIDEO_SUFFIXES)
+    physics = sum(work.seconds for work in runs)
+    seconds = physics + drawing
+    if not allow_long and not seconds <= budget.LIMIT_S:
+        summary = f"about {frames:.2g} frames of {size[0]}x{size[1]} and {len(runs)} run(s)"
+        if drawing >= physics:
+            candidates = [(fps / 30, "fps", fps, "lower fps"), (1 / speed, "speed", speed, "raise speed"),
+                          (limit / 30, "duration_s", limit, "lower duration_s")]
+            _, field, value, advice = max(candidates, key=lambda c: c[0])
+            source = scenes[0].source if field == "duration_s" and duration_s is None else None
+            blame = budget.Work(seconds, summary, field, value, advice, source=source,
+                                override=source is not None and "duration_s" in scenes[0].overrides)
+        else:
+            worst = max(runs, key=lambda work: work.seconds)
+            blame = budget.Work(seconds, summary, worst.field, worst.value, worst.advice, source=worst.source,
+                                override=worst.override)
+        raise budget.refuse(blame, f" ({budget.LIMIT_TEXT})")
+    gif_bytes = frames * size[0] * size[1] * GIF_BYTES_PER_PIXEL if kind == ".gif" else 0.0
+    advice = (f"an .mp4 of the same is some 50x smaller; or lower --size ({size[0]}x{size[1]}), the fps ({fps:g}) "
+              f"or the duration ({limit:g} s)")
+    if gif_bytes > GIF_REFUSE_BYTES and not allow_long:
+        detail = f"about {gif_bytes / 1e9:.3g} GB of GIF ({frames:.3g} frames of {size[0]}x{size[1]}); {advice}"
+        raise budget.BudgetError(f"{out}: {detail} ({budget.ALLOW})", field="out", value=str(out),
+                                 detail=f"{detail} ({budget.ALLOW})")
+    warning = None
+    if gif_bytes > GIF_WARN_BYTES:
+        warning = f"{out}: this GIF will be up to about {gif_bytes / 1e6:.0f} MB ({frames:.3g} frames); {advice}"
+    return {"frames": frames, "seconds": seconds, "gif_bytes": gif_bytes, "warning": warning}
 
 
 class FrameSink:
@@ -43,6 +94,11 @@ class FrameSink:
 
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self.partial = self.out.with_name(f".{self.out.stem}.partial{self.out.suffix}")
+        try:  # ffmpeg would only say "broken pipe": find out here, with the OS's reason, whether the file can be made
+            with open(self.partial, "wb"):
+                pass
+        except OSError as exc:
+            raise OSError(exc.errno, exc.strerror, str(self.out)) from None
         if self.kind == ".mp4":
             self._writer = imageio_ffmpeg.write_frames(
                 str(self.partial), size, fps=fps, codec="libx264", pix_fmt_out="yuv420p", quality=None,
@@ -57,15 +113,38 @@ class FrameSink:
 
     def write(self, surface: pygame.Surface) -> None:
         if self.kind == "png":
-            pygame.image.save(surface, str(self.out / f"frame_{self.frames:06d}.png"))
+            path = self.out / f"frame_{self.frames:06d}.png"
+            try:
+                pygame.image.save(surface, str(path))
+            except pygame.error as exc:  # pygame says a full disk its own way
+                raise OSError(None, str(exc), str(path)) from None
         else:
-            self._writer.send(frame_bytes(surface))
+            try:
+                self._writer.send(frame_bytes(surface))
+            except (OSError, RuntimeError) as exc:  # ffmpeg died: a full disk, a file it may not write
+                raise self._ffmpeg_failed(exc) from None
         self.frames += 1
+
+    def _ffmpeg_failed(self, exc: Exception) -> InputError:
+        lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+        told = [line for line in lines if not line.startswith(("[Errno", "FFMPEG", "-", "ffmpeg", "/"))
+                and "imageio" not in line]
+        reason = told[-1] if told else (lines[0] if lines else exc.__class__.__name__)
+        self._writer = None
+        if self.partial.exists():
+            self.partial.unlink()
+        return InputError(f"{self.out}: ffmpeg could not write it ({reason})", field="out", value=str(self.out),
+                          detail=f"ffmpeg could not write it ({reason})")
 
     def close(self, keep: bool = True) -> None:
         if self._writer is not None:
-            self._writer.close()
-            self._writer = None
+            writer, self._writer = self._writer, None
+            try:
+                writer.close()
+            except (OSError, RuntimeError) as exc:
+                if keep:
+                    self._writer = writer
+                    raise self._ffmpeg_failed(exc) from None
             if keep:
                 os.replace(self.partial, self.out)
             elif self.partial.exists():
@@ -82,6 +161,12 @@ def render_video(experiments: list[Experiment], labels: list[str], out: Path, fp
     surface = pygame.Surface(size)
     renderers = [Renderer(exp, (panel_w, size[1]), view=view, trail=trail, hud=hud, plot=plot, label=label)
                  for exp, label in zip(experiments, labels)]
+    with output_dir(out if Path(out).suffix.lower() not in VIDEO_SUFFIXES else Path(out).parent, target=out):
+        return _render(experiments, renderers, panel_w, surface, out, fps, size, speed, duration_s, progress)
+
+
+def _render(experiments, renderers, panel_w, surface, out, fps, size, speed, duration_s, progress) -> dict:
+    panels = len(experiments)
     dt = experiments[0].world.dt
     limit = duration_s if duration_s is not None else max(exp.scene.duration_s for exp in experiments)
     total_frames = int(limit / speed * fps) + 1
@@ -110,7 +195,10 @@ def render_video(experiments: list[Experiment], labels: list[str], out: Path, fp
     except NumericalError as exc:
         error = exc
     except BaseException:
-        sink.close(keep=False)
+        try:
+            sink.close(keep=False)
+        except Exception:  # the first error is the one to tell
+            pass
         raise
     finally:
         bar.close()

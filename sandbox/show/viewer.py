@@ -16,6 +16,7 @@ runs and tests).
 from __future__ import annotations
 
 import os
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,6 +29,33 @@ from ..core.experiment import Experiment  # noqa: E402
 from ..core.scene import Scene  # noqa: E402
 from ..core.world import World  # noqa: E402
 from .render import Renderer  # noqa: E402
+
+HEADLESS_DRIVERS = ("dummy", "offscreen")
+
+
+def display_problem() -> str | None:
+    """Why no window can be shown here (None when one can): checked before the bed is built.
+
+    Without a display SDL either fails or falls back to a driver that draws nowhere, and a viewer
+    with no window can never be closed. ``SDL_VIDEODRIVER=dummy`` (or ``offscreen``) asks for that
+    on purpose: scripted runs and tests, which end with ``--frames``.
+    """
+    requested = os.environ.get("SDL_VIDEODRIVER", "").strip().lower()
+    if not requested and sys.platform.startswith("linux") and not (os.environ.get("DISPLAY")
+                                                                    or os.environ.get("WAYLAND_DISPLAY")):
+        return "no display (DISPLAY and WAYLAND_DISPLAY are not set)"
+    try:
+        pygame.display.init()
+    except pygame.error as exc:
+        return f"no video driver works ({exc})"
+    try:
+        driver = pygame.display.get_driver()
+    finally:
+        pygame.display.quit()
+    if driver in HEADLESS_DRIVERS and driver != requested:
+        return f"SDL found only its {driver!r} driver, which draws nowhere"
+    return None
+
 
 KEY_HELP = "space pause  . step  r reset  -/= speed  up/down ρi/ρm  left/right Γ  t trail  h HUD  p plot  s shot  q quit"
 

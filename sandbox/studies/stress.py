@@ -14,13 +14,15 @@ import csv
 import math
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from pathlib import Path
 
+from ..core import budget
 from ..core.errors import InputError
-from ..core.outputs import clean_for_json, write_csv, write_json
+from ..core.outputs import clean_for_json, output_dir, write_csv, write_json
 from ..core.progress import Progress
 from ..core.scene import load_scene
+from .pool import local_pool
 
 DT_VALUES = [1 / 250, 1 / 500, 1 / 1000, 1 / 2000, 1 / 4000, 1 / 8000]
 AXES = {
@@ -76,6 +78,7 @@ def run_cell(payload: dict) -> dict:
         scene = load_scene("smoke", payload["overrides"])
     except InputError as exc:
         return {**row, "status": "invalid", "error": str(exc)}
+    row["dt_s"] = scene.solver.dt_s  # the step this cell really used (a --set solver.dt_s replaces the axis)
     start = time.perf_counter()
     experiment = None
     status, error = "ok", ""
@@ -100,31 +103,48 @@ COLUMNS = ["axis", "value", "dt_s", "status", "max_overlap_ratio", "escaped", "m
 
 
 def run_stress(out: Path, quick: bool = False, workers: int | None = None, progress: bool = True,
-               overrides: dict | None = None) -> dict:
-    """Run every cell (``overrides`` apply to all of them, e.g. to map a setting switched off)."""
+               overrides: dict | None = None, allow_long: bool = False) -> dict:
+    """Run every cell (``overrides`` apply to all of them, e.g. to map a setting switched off).
+
+    An override of ``solver.dt_s`` replaces the dt axis by that one step (the cells are labelled with
+    the step they ran). The cells' work is estimated first: a map that cannot finish in a day (an
+    override of ``duration_s = 1e6``, say) raises :class:`~sandbox.core.budget.BudgetError` unless
+    ``allow_long``. Nothing is written before that.
+    """
+    overrides = dict(overrides or {})
     dts = QUICK_DT if quick else DT_VALUES
+    if "solver.dt_s" in overrides:
+        dts = [overrides["solver.dt_s"]]
     axes = QUICK_AXES if quick else AXES
-    cells = [{"axis": axis, "value": value, "dt": dt, "overrides": {**cell_overrides(axis, value, dt), **(overrides or {})}}
+    cells = [{"axis": axis, "value": value, "dt": dt, "overrides": {**cell_overrides(axis, value, dt), **overrides}}
              for axis, values in axes.items() for value in values for dt in dts]
     if quick:
         for cell in cells:
-            cell["overrides"]["duration_s"] = 0.5
-    out.mkdir(parents=True, exist_ok=True)
+            cell["overrides"]["duration_s"] = overrides.get("duration_s", 0.5)
+    per_cell = []
+    for cell in cells:
+        try:
+            per_cell.append((budget.run_work(load_scene("smoke", cell["overrides"])), 1))
+        except InputError:
+            pass  # an invalid cell is recorded as such by the worker, at no cost
+    budget.check_many(per_cell, workers or os.cpu_count() or 1, allow_long, count_field="cells",
+                      count_value=len(cells))
     rows = []
-    bar = Progress(len(cells), "stress", enabled=progress)
-    # biggest first so the pool's tail is short
-    order = sorted(cells, key=lambda c: -c["overrides"].get("beads.count", 120) / c["dt"])
-    with ProcessPoolExecutor(max_workers=workers or os.cpu_count() or 1) as pool:
-        futures = [pool.submit(run_cell, cell) for cell in order]
-        for done, future in enumerate(as_completed(futures), start=1):
-            rows.append(future.result())
-            bar.update(done, f"{done}/{len(cells)} cells", force=done == len(cells))
-    bar.close()
-    rows.sort(key=lambda r: (list(axes).index(r["axis"]), r["value"], -r["dt_s"]))
-    write_csv(out / "stress.csv", COLUMNS, [[r.get(c, "") for c in COLUMNS] for r in rows])
-    summary = summarise(rows)
-    write_json(out / "stress_summary.json", clean_for_json(summary))
-    heat_map(rows, dts, axes, out / "stress.png")
+    with output_dir(out):
+        bar = Progress(len(cells), "stress", enabled=progress)
+        # biggest first so the pool's tail is short
+        order = sorted(cells, key=lambda c: -c["overrides"].get("beads.count", 120) / c["dt"])
+        with local_pool(workers or os.cpu_count() or 1) as pool:
+            futures = [pool.submit(run_cell, cell) for cell in order]
+            for done, future in enumerate(as_completed(futures), start=1):
+                rows.append(future.result())
+                bar.update(done, f"{done}/{len(cells)} cells", force=done == len(cells))
+        bar.close()
+        rows.sort(key=lambda r: (list(axes).index(r["axis"]), r["value"], -r["dt_s"]))
+        write_csv(out / "stress.csv", COLUMNS, [[r.get(c, "") for c in COLUMNS] for r in rows])
+        summary = summarise(rows)
+        write_json(out / "stress_summary.json", clean_for_json(summary))
+        heat_map(rows, dts, axes, out / "stress.png")
     return summary
 
 

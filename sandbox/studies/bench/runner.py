@@ -61,10 +61,25 @@ def median_time(fn, repeats: int, warmup: int = 1) -> tuple[float, list[float]]:
     return statistics.median(times), times
 
 
+REPOSITORY_RESULTS = Path(__file__).resolve().parents[3] / "benchmarks" / "results"
+
+
+def _holds_full_results(out: Path, cases: dict[str, ModuleType]) -> bool:
+    """The committed results directory (from here or the repository), or any directory a full run wrote into."""
+    resolved = Path(out).resolve()
+    if resolved in (DEFAULT_OUT.resolve(), REPOSITORY_RESULTS):
+        return True
+    return any((resolved / f"{name}.json").exists() for name in cases)
+
+
 def run_cases(cases: dict[str, ModuleType], names: list[str], quick: bool, out: Path) -> dict:
-    """Run the named cases into ``out``; a quick run refuses the committed results directory."""
-    if quick and Path(out).resolve() == DEFAULT_OUT.resolve():
-        raise InputError(f"{out}: quick results never go into the committed results directory; "
+    """Run the named cases into ``out``; a quick run refuses any directory that holds full (committed) results.
+
+    Quick cases write their figures and tables under the same names as full ones (``scaling.csv``,
+    ``pareto.png``, ...), so a quick run into a full run's directory would replace them.
+    """
+    if quick and _holds_full_results(out, cases):
+        raise InputError(f"{out}: quick results never go into the committed results directory, nor any directory of full results; "
                          "allowed: another directory (the default is a scratch directory)")
     out.mkdir(parents=True, exist_ok=True)
     results = {"machine": machine(), "quick": quick}
