@@ -275,10 +275,14 @@ def parse_override(text: str, flag: str = "--set") -> tuple[str, Any]:
     return key, parse_value(raw)
 
 
-def parse_overrides(items: list[str] | None) -> dict[str, Any]:
+def parse_overrides(items: list[str] | None, flag: str = "--set") -> dict[str, Any]:
+    """The ``--set`` items as a dict. A field given twice is refused, as a TOML file refuses a key set twice."""
     out: dict[str, Any] = {}
     for item in items or []:
-        key, value = parse_override(item)
+        key, value = parse_override(item, flag)
+        if key in out:
+            raise InputError(f"{flag} {item}: {key} is already set ({flag} {key}={_shown(out[key])}); allowed: "
+                             "each field once, as in a scene file")
         out[key] = value
     return out
 
@@ -418,16 +422,20 @@ def cmd_model(args) -> int:
     if args.fit is not None:
         with _in_cli_words(MODEL_FLAGS):
             fit = _fit_from_csv(args.fit, args.gamma)
-        out = fit.to_dict()
+        from .core.outputs import clean_for_json
+
+        out = clean_for_json(fit.to_dict())  # NaN (what two points cannot give) is null: strict JSON
         if args.json:
             print(json.dumps(out))
         else:
-            print(f"{fit.points} points: v = {fit.slope_mm_s:.3g}(±{fit.slope_se_mm_s:.2g}) ρi/ρm "
-                  f"{fit.intercept_mm_s:+.3g}(±{fit.intercept_se_mm_s:.2g}) mm/s, R² = {fit.r2:.3f}\n"
-                  f"slope/(−intercept) = {fit.slope_over_minus_intercept:.3f} ± "
-                  f"{fit.slope_over_minus_intercept_se:.3f} (the model says 1)\n"
-                  f"F = {fit.F_mm_s:.3g} ± {fit.F_se_mm_s:.2g} mm/s → ν0 = {fit.nu0_per_s:.4g} ± "
-                  f"{fit.nu0_se_per_s:.2g} s⁻¹ at Γ = {args.gamma:g}")
+            print(f"{fit.points} points: v = {fit.slope_mm_s:.3g}(±{_num(fit.slope_se_mm_s, '.2g')}) ρi/ρm "
+                  f"{fit.intercept_mm_s:+.3g}(±{_num(fit.intercept_se_mm_s, '.2g')}) mm/s, R² = {_num(fit.r2, '.3f')}"
+                  + (" (two points: the line is exact, so no R² and no scatter to estimate errors from)"
+                     if fit.points == 2 else "") + "\n"
+                  f"slope/(−intercept) = {_num(fit.slope_over_minus_intercept, '.3f')} ± "
+                  f"{_num(fit.slope_over_minus_intercept_se, '.3f')} (the model says 1)\n"
+                  f"F = {_num(fit.F_mm_s, '.3g')} ± {_num(fit.F_se_mm_s, '.2g')} mm/s → ν0 = "
+                  f"{_num(fit.nu0_per_s, '.4g')} ± {_num(fit.nu0_se_per_s, '.2g')} s⁻¹ at Γ = {args.gamma:g}")
         return 0
     if args.ratio is None:
         raise InputError("sandbox model: --ratio is required (or --fit CSV)")
@@ -443,29 +451,55 @@ def cmd_model(args) -> int:
     return 0
 
 
+def _num(value, fmt: str) -> str:
+    """A number as ``fmt``, or ``n/a`` for NaN/None (what a fit cannot give)."""
+    import math
+
+    return "n/a" if value is None or not math.isfinite(value) else format(value, fmt)
+
+
 def _fit_from_csv(path: Path, gamma: float):
+    """The points of a CSV (a sweep's results.csv works: failed runs and runs without a velocity are skipped)."""
     import csv
+    import math
 
     from .api import fit_line
 
     try:
         with open(path, newline="", encoding="utf-8") as handle:
             rows = list(csv.DictReader(handle))
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start}); "
+                         "allowed: a UTF-8 CSV with columns density_ratio, velocity_mm_s") from None
+    except csv.Error as exc:
+        raise InputError(f"{path}: not a readable CSV ({exc})") from None
     except OSError as exc:
         raise InputError(f"{path}: cannot read ({exc.strerror})") from None
+    if rows and not {"density_ratio", "velocity_mm_s"} <= set(rows[0]):
+        raise InputError(f"{path}: needs the columns density_ratio and velocity_mm_s (it has "
+                         f"{', '.join(c for c in rows[0] if c) or 'none'})")
     ratios, velocities, errors = [], [], []
     for number, row in enumerate(rows, start=2):
         if row.get("status", "ok") not in ("ok", ""):
             continue
-        try:
-            ratio = float(row["density_ratio"])
-            velocity = float(row["velocity_mm_s"])
-        except (KeyError, TypeError, ValueError):
-            raise InputError(f"{path}: line {number}: density_ratio and velocity_mm_s must be numbers") from None
-        ratios.append(ratio)
-        velocities.append(velocity)
+        if row.get("velocity_mm_s") in ("", None) and "status" in row:
+            continue  # a sweep's run too short for a fit
+        values = {}
+        for column in ("density_ratio", "velocity_mm_s"):
+            try:
+                values[column] = float(row[column])
+            except (KeyError, TypeError, ValueError):
+                raise InputError(f"{path}: line {number}: {column} = {row.get(column)!r}: allowed: a number") from None
+            if not math.isfinite(values[column]) or (column == "density_ratio" and values[column] <= 0):
+                allowed = "a finite number > 0" if column == "density_ratio" else "a finite number"
+                raise InputError(f"{path}: line {number}: {column} = {row[column]}: allowed: {allowed}")
+        ratios.append(values["density_ratio"])
+        velocities.append(values["velocity_mm_s"])
         se = row.get("velocity_se_mm_s")
-        errors.append(float(se) if se not in (None, "") else None)
+        try:
+            errors.append(float(se) if se not in (None, "") else None)
+        except ValueError:
+            raise InputError(f"{path}: line {number}: velocity_se_mm_s = {se!r}: allowed: a number") from None
     use_errors = all(e is not None and e > 0 for e in errors)
     try:
         return fit_line(ratios, velocities, errors if use_errors else None, gamma=gamma)
@@ -495,7 +529,7 @@ def _render_panels(args):
         label, sep, rest = panel.partition(":")
         if not sep or not label.strip():
             raise InputError(f"--side {panel}: expected LABEL:FIELD=VALUE[,FIELD=VALUE], e.g. light:intruder.density_ratio=0.2")
-        extra = parse_overrides([item for item in rest.split(",") if item.strip()])
+        extra = parse_overrides([item for item in rest.split(",") if item.strip()], flag="--side")
         scenes.append(load_scene(args.scenes[0], {**common, **extra}))
         labels.append(label.strip())
     return scenes, labels
@@ -632,8 +666,9 @@ def cmd_sweep(args) -> int:
         if "slope_mm_s" in group:
             g = {k: float("nan") if v is None else v for k, v in group.items()}  # fit.json says null for NaN
             print(f"{label}: v = {g['slope_mm_s']:.3g}·ρi/ρm {g['intercept_mm_s']:+.3g} mm/s, "
-                  f"R² = {g['r2']:.3f}, slope/(−intercept) = {g['slope_over_minus_intercept']:.3g}, "
-                  f"F = {g['F_mm_s']:.3g} ± {g['F_se_mm_s']:.2g} mm/s, ν0 = {g['nu0_per_s']:.4g} s⁻¹")
+                  f"R² = {_num(g['r2'], '.3f')}, slope/(−intercept) = {_num(g['slope_over_minus_intercept'], '.3g')}, "
+                  f"F = {_num(g['F_mm_s'], '.3g')} ± {_num(g['F_se_mm_s'], '.2g')} mm/s, "
+                  f"ν0 = {_num(g['nu0_per_s'], '.4g')} s⁻¹")
         else:
             print(f"{label}: {group.get('note', 'no fit')}")
     failed = sum(m["failed"] for g in fit["groups"] for m in g["per_ratio"])

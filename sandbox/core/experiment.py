@@ -132,6 +132,11 @@ class Experiment:
             self._prediction = (key, predict(key[0], scene.model.nu0_per_s, key[1], scene.shaking.frequency_hz))
         return self._prediction[1]
 
+    def _displacement_m(self) -> float | None:
+        """First to last strobe height (m): how far the intruder went over the run (None before two samples)."""
+        y = self.tracker.y
+        return y[-1] - y[0] if len(y) >= 2 else None
+
     def trajectory_sha256(self) -> str:
         rows = np.asarray([row[1:6] for row in self.tracker.rows()], dtype=np.float64)
         return hashlib.sha256(rows.tobytes()).hexdigest()
@@ -170,7 +175,8 @@ class Experiment:
             velocity_mm_s=mm(estimate.velocity_m_s) if estimate else None,
             velocity_se_mm_s=mm(estimate.se_m_s) if estimate else None,
             velocity_ci95_mm_s=mm(estimate.ci95_m_s) if estimate else None,
-            direction=direction(estimate, self.stop_reason),
+            direction=direction(estimate, self.stop_reason, gamma=world.drive.gamma,
+                                displacement_m=self._displacement_m(), still_below_m=world.mean_bead_radius),
             transit_velocity_mm_s=mm(self.tracker.transit_velocity()),
             samples_used=estimate.samples if estimate else int(sum(self.tracker.in_window)),
             samples=len(self.tracker.times),

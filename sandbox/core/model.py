@@ -224,7 +224,8 @@ class LineFit:
     ``slope``/``intercept`` come from a free straight line; the paper's check is
     ``slope_over_minus_intercept`` ≈ 1. ``F_mm_s`` is the one-parameter fit v = F(ρi/ρm − 1) and
     ``nu0_per_s`` the drag constant it implies at the given Γ. Uncertainties are standard errors,
-    scaled up by the reduced χ² when the points scatter more than their own error bars say.
+    scaled up by the reduced χ² when the points scatter more than their own error bars say. With two
+    points the line is exact: R² and (without error bars) the line's standard errors are NaN, not 1 and 0.
     """
 
     points: int
@@ -252,6 +253,11 @@ def fit_line(density_ratio, velocity_mm_s, velocity_se_mm_s=None, gamma: float =
     if x.shape != y.shape or x.ndim != 1:
         raise ValueError("density_ratio and velocity_mm_s must be 1-D arrays of equal length")
     n = x.size
+    for name, values, positive in (("density_ratio", x, True), ("velocity_mm_s", y, False)):
+        bad = ~np.isfinite(values) | ((values <= 0) if positive else False)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ValueError(f"{name}[{i}] = {values[i]!r}: allowed: a finite number{' > 0' if positive else ''}")
     if n < 2 or np.ptp(x) == 0:
         raise ValueError("a line needs at least two points at different density ratios")
     if velocity_se_mm_s is None:
@@ -273,10 +279,13 @@ def fit_line(density_ratio, velocity_mm_s, velocity_se_mm_s=None, gamma: float =
     cov = np.linalg.inv(normal)
     slope, intercept = cov @ (design.T @ (w * y))
     residual = y - (slope * x + intercept)
-    cov = cov * scale(residual, n - 2)
+    # two points fit any line exactly: no residual is left to estimate a scatter from (unless the points bring
+    # their own errors) and R² is 1 by construction, so neither is reported (NaN; null in JSON)
+    exact = n == 2
+    cov = cov * (scale(residual, n - 2) if not (exact and not absolute) else float("nan"))
     slope_se, intercept_se = np.sqrt(np.diag(cov))
     ss_tot = float(np.sum((y - y.mean()) ** 2))
-    r2 = 1.0 - float(np.sum(residual**2)) / ss_tot if ss_tot > 0 else float("nan")
+    r2 = 1.0 - float(np.sum(residual**2)) / ss_tot if ss_tot > 0 and not exact else float("nan")
     # ratio q = slope / (−intercept), delta method
     q = slope / -intercept if intercept != 0 else float("nan")
     grad = np.array([1.0 / -intercept, slope / intercept**2]) if intercept != 0 else np.full(2, np.nan)

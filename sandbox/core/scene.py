@@ -419,9 +419,11 @@ def _apply_overrides(raw: dict, overrides: dict[str, Any], source: str) -> None:
         table = raw.setdefault(parts[0], {})
         if not isinstance(table, dict):
             raise _fail(source, parts[0], table, "a table", False)
-        if dotted == "shaking.gamma":
+        # an override of one replaces the file's other (either determines the other); overriding both is the
+        # same contradiction as a file setting both, and is refused the same way (by _resolve_shaking)
+        if dotted == "shaking.gamma" and "shaking.amplitude_m" not in overrides:
             table.pop("amplitude_m", None)
-        elif dotted == "shaking.amplitude_m":
+        elif dotted == "shaking.amplitude_m" and "shaking.gamma" not in overrides:
             table.pop("gamma", None)
         table[parts[1]] = value
 

@@ -95,7 +95,9 @@ class RunSummary:
     velocity_ci95_mm_s: float | None = _doc("the 95 % half-width of `velocity_mm_s` (Student's t)")
     direction: str = _doc(
         "`rise` or `sink` when the 95 % interval excludes zero, else `still`; with no velocity (too few in-bed "
-        "samples: `velocity_mm_s` is null), `rise` / `sink` if the intruder reached the surface / floor, else `still`")
+        "samples: `velocity_mm_s` is null), `rise` / `sink` if the intruder reached the surface / floor, else "
+        "`still`; always `still` where nothing can move: Γ ≤ 1, or a displacement over the run (the fit's, else "
+        "first to last strobe) below the mean bead radius")
     transit_velocity_mm_s: float | None = _doc(
         "(last − first strobe height) / time between them: the whole run's mean, a rough figure for runs too short "
         "for a fit (a heavy intruder at Γ = 10 crosses the bed in half a second)")

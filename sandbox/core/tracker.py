@@ -162,13 +162,27 @@ class IntruderTracker:
         return list(zip(self.cycles, self.times, self.x, self.y, self.surface, self.base, map(int, self.in_window)))
 
 
-def direction(estimate: VelocityEstimate | None, stop_reason: str | None = None) -> str:
+def direction(estimate: VelocityEstimate | None, stop_reason: str | None = None, *, gamma: float | None = None,
+              displacement_m: float | None = None, still_below_m: float | None = None) -> str:
     """rise or sink when the 95 % interval excludes zero, else still.
 
     Without a velocity (too few in-bed samples: an intruder can cross the bed in a few cycles at
     a strong drive) reaching the surface or the floor still answers the question. Otherwise it is
     still: the interface has three values, and a null velocity says there was nothing to fit.
+
+    Where nothing can move it is still, whatever the interval says: ``gamma`` <= 1 (the box never
+    accelerates down faster than g, so the bed never lifts), or a displacement over the run below
+    ``still_below_m`` (a bead radius: 0.06 mm of settling creep over a long quiet run is a tight
+    interval away from zero, not a rise). The displacement is the fit's, |v|·(its time span), or
+    without a fit ``displacement_m`` (first to last strobe).
     """
+    if gamma is not None and gamma <= 1.0:
+        return "still"
+    if still_below_m is not None:
+        moved = (abs(estimate.velocity_m_s) * (estimate.t_end_s - estimate.t_start_s) if estimate is not None
+                 else None if displacement_m is None else abs(displacement_m))
+        if moved is not None and moved < still_below_m:
+            return "still"
     if estimate is None:
         return {"reached_surface": "rise", "reached_floor": "sink"}.get(stop_reason, "still")
     if estimate.velocity_m_s - estimate.ci95_m_s > 0:
