@@ -46,7 +46,7 @@ def test_the_hud_says_when_a_side_has_its_answer():
     renderer = Renderer(experiment, (640, 480))
     assert "measuring" in renderer.hud_lines()[2] and "done" not in renderer.hud_lines()[2]
     experiment.run()
-    assert experiment.stop_reason == "duration" and "(done)" in renderer.hud_lines()[2]
+    assert experiment.stop_reason == "duration" and "(done: duration_s reached)" in renderer.hud_lines()[2]
 
 
 def test_the_bands_follow_the_starting_height():

@@ -56,8 +56,8 @@ def _disc_sprite(radius_px: float, colour) -> pygame.Surface:
     return pygame.transform.smoothscale(big, (size, size)).premul_alpha()
 
 
-_ENDED = {"reached_surface": "  (at the surface: done)", "reached_floor": "  (at the floor: done)",
-          "precision": "  (precise enough: done)", "duration": "  (done)"}
+_ENDED = {"reached_surface": "  (done: at the surface)", "reached_floor": "  (done: at the floor)",
+          "precision": "  (done: precise enough)", "duration": "  (done: duration_s reached)"}
 
 
 class Renderer:
@@ -183,15 +183,33 @@ class Renderer:
         surface.set_clip(clip)
 
     def _inset_rect(self) -> pygame.Rect:
-        """Right of the box when there is room, else over the empty top of the box."""
+        """Right of the box when there is room; else inside it, between its walls, above where the bed flies.
+
+        Never over a wall: side by side a panel is narrow, and the old corner placement hid the right wall.
+        """
         width, height = self.size
         w, h = int(0.34 * width), int(0.22 * height)
+        pad = max(4, int(0.015 * width))
+        top = self.hud_height + int(0.02 * height)
         scene = self.experiment.scene
-        box_right = self.origin_x + (scene.box.width_m + scene.box.wall_thickness_m) * self.scale
-        room = width - box_right - 0.04 * width
-        if room >= 0.2 * width:
+        wall = scene.box.wall_thickness_m * self.scale
+        inner_left = self.origin_x
+        inner_right = self.origin_x + scene.box.width_m * self.scale
+        room = width - (inner_right + wall) - 2 * pad
+        if room >= min(0.2 * width, 160):
             w = int(min(w, room))
-        return pygame.Rect(int(width - w - 0.02 * width), self.hud_height + int(0.02 * height), w, h)
+            return pygame.Rect(int(width - pad - w), top, w, h)
+        travel = self.world.drive.amplitude_m * self.scale if self.view == "lab" else 0.0
+        # the lid's lowest position, and the highest the bed's surface reaches in this view
+        box_top = self.origin_y - self.view_top_m * self.scale + travel
+        bed = self.world.bed_height_m if math.isfinite(self.world.bed_height_m) else 0.5 * self.view_top_m
+        bed_top = self.origin_y - 1.2 * bed * self.scale - travel
+        y0 = int(max(top, box_top + pad))
+        h = int(min(h, bed_top - pad - y0))
+        w = int(inner_right - inner_left - 2 * pad)
+        if h >= 40 and w >= 80:
+            return pygame.Rect(int(inner_left + pad), y0, w, h)
+        return pygame.Rect(int(inner_left + pad), y0, max(w, 40), max(h, 40))  # a tiny panel: over the bed
 
     def _draw_box(self, surface, ox, oy, offset) -> None:
         scene = self.experiment.scene
@@ -226,7 +244,11 @@ class Renderer:
         measured = (f"v = {1e3 * estimate.velocity_m_s:+.1f} ± {1e3 * estimate.ci95_m_s:.1f} mm/s"
                     if estimate else ("v = (too few samples to fit)" if exp.done else "v = (measuring)"))
         # a finished side stops moving: say why, so a frozen panel does not look like a hang
-        measured += _ENDED.get(exp.stop_reason, "")
+        if exp.stop_reason == "numerical_error":
+            guard = (exp.error.diagnostics.get("guard") if exp.error is not None else None) or "a"
+            measured += f"  (stopped: {guard.replace('_', ' ')} guard tripped)"
+        else:
+            measured += _ENDED.get(exp.stop_reason, "")
         model = exp.model_prediction().velocity_mm_s
         return [
             f"{self.label}    t = {world.time_s:6.2f} s    phase {phase:5.0f}°",
@@ -261,9 +283,8 @@ class Renderer:
             y = 1e3 * np.asarray(tracker.y)
             model_v = self.experiment.model_prediction().velocity_mm_s
             model_y = y[0] + model_v * (t - t[0])
-            top = self.experiment.scene.box.height_m * 1e3
-            lo = max(0.0, min(y.min(), model_y.min()) - 5)
-            hi = min(top, max(y.max(), model_y.max()) + 5)
+            lo, hi = inset_scale_mm(y)
+            model_y = np.clip(model_y, lo - 10 * (hi - lo), hi + 10 * (hi - lo))
             span_t = max(t[-1] - t[0], 1e-9)
             pad_l, pad_b, pad_t = 8, 8, 22
 
@@ -271,12 +292,26 @@ class Renderer:
                 return (pad_l + (tt - t[0]) / span_t * (w - 2 * pad_l),
                         h - pad_b - (yy - lo) / max(hi - lo, 1e-9) * (h - pad_b - pad_t))
 
+            inset.set_clip(pygame.Rect(pad_l, pad_t - 2, w - 2 * pad_l, h - pad_b - pad_t + 4))
             pygame.draw.aalines(inset, MODEL_COLOUR, False, [to_px(a, b) for a, b in zip(t, model_y)])
             pygame.draw.aalines(inset, INTRUDER_COLOUR, False, [to_px(a, b) for a, b in zip(t, y)])
-            inset.blit(small.render(f"{hi:.0f}", True, TEXT_COLOUR), (w - 40, pad_t - 4))
-            inset.blit(small.render(f"{lo:.0f}", True, TEXT_COLOUR), (w - 40, h - pad_b - 14))
+            inset.set_clip(None)
+            digits = 0 if hi - lo >= 10 else 1
+            inset.blit(small.render(f"{hi:.{digits}f}", True, TEXT_COLOUR), (w - 44, pad_t - 4))
+            inset.blit(small.render(f"{lo:.{digits}f}", True, TEXT_COLOUR), (w - 44, h - pad_b - 14))
             inset.blit(small.render("model", True, MODEL_COLOUR), (pad_l, h - pad_b - 14))
         return inset
+
+
+def inset_scale_mm(heights_mm) -> tuple[float, float]:
+    """The inset's vertical range (mm): the measured heights with a 10 % margin (at least 0.5 mm).
+
+    The measurement sets the scale and the model's line, often far steeper, is clipped to the plot: set by
+    the model, a bed's few millimetres of motion were a flat line along the bottom.
+    """
+    y = np.asarray(heights_mm, dtype=float)
+    margin = max(0.1 * float(y.max() - y.min()), 0.5)
+    return float(y.min()) - margin, float(y.max()) + margin
 
 
 def frame_bytes(surface: pygame.Surface) -> bytes:

@@ -180,7 +180,10 @@ def _render(experiments, renderers, panel_w, surface, out, fps, size, speed, dur
             target_step = int(round(frame * speed / fps / dt))  # exact frame time from the frame index
             for exp in experiments:
                 if not exp.done:
-                    exp.advance_to(target_step)
+                    try:
+                        exp.advance_to(target_step)
+                    except NumericalError as exc:  # this side stops (its HUD says why); the others go on
+                        error = error or exc
             tick = time.perf_counter()
             for index, renderer in enumerate(renderers):
                 renderer.draw(surface, (index * panel_w, 0))
@@ -192,8 +195,6 @@ def _render(experiments, renderers, panel_w, surface, out, fps, size, speed, dur
             bar.update(frame + 1, f"frame {frame + 1}/{total_frames}")
             if all(exp.done for exp in experiments) and frame * speed / fps >= max(exp.world.time_s for exp in experiments):
                 break
-    except NumericalError as exc:
-        error = exc
     except BaseException:
         try:
             sink.close(keep=False)
