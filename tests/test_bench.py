@@ -89,3 +89,14 @@ def test_list_names_each_case_and_its_module(capsys):
     for line, (name, module) in zip(lines, CASES.items()):
         assert line.split()[:2] == [name, module.__name__.rsplit(".", 1)[-1] + ".py"]
         assert callable(module.run) and callable(module.headline)
+
+
+def test_quick_results_never_replace_a_full_runs_results_anywhere(tmp_path, capsys):
+    full = tmp_path / "results"
+    full.mkdir()
+    (full / "scaling.json").write_text("{}")
+    (full / "scaling.png").write_bytes(b"committed")
+    assert main(["bench", "scaling", "--quick", "--out", str(full)]) == 2
+    assert "committed results" in capsys.readouterr().err
+    assert (full / "scaling.png").read_bytes() == b"committed" and sorted(p.name for p in full.iterdir()) == [
+        "scaling.json", "scaling.png"]

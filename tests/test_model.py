@@ -102,3 +102,30 @@ def test_model_fit_from_csv(tmp_path, capsys):
     fit = json.loads(capsys.readouterr().out)
     assert fit["F_mm_s"] == pytest.approx(12.0, abs=1e-6)
     assert fit["slope_over_minus_intercept"] == pytest.approx(1.0, abs=1e-6)
+
+
+def test_a_fit_refuses_what_is_not_a_point_and_claims_nothing_two_points_cannot_give(tmp_path, capsys):
+    import sandbox as sb
+
+    for ratios, velocities, phrase in (([0.2, math.nan], [1, 2], "density_ratio"), ([0.2, 5], [1, math.inf],
+                                       "velocity_mm_s"), ([-1, 5], [1, 2], "> 0"), ([0, 5], [1, 2], "> 0")):
+        with pytest.raises(sb.InputError, match=phrase):
+            sb.fit_line(ratios, velocities)
+    two = sb.fit_line([0.2, 5], [-9.6, 48])
+    assert math.isnan(two.r2) and math.isnan(two.slope_se_mm_s) and math.isnan(two.intercept_se_mm_s)
+    assert two.slope_mm_s == pytest.approx(12) and math.isfinite(two.F_mm_s)
+    three = sb.fit_line([0.2, 2, 5], [-9.6, 12.5, 48])
+    assert 0 < three.r2 < 1 and three.slope_se_mm_s > 0
+    path = tmp_path / "two.csv"
+    path.write_text("density_ratio,velocity_mm_s\n0.2,-9.6\n5,48\n")
+    assert main(["model", "--fit", str(path), "--json"]) == 0
+    fit = json.loads(capsys.readouterr().out)
+    assert fit["r2"] is None and fit["slope_se_mm_s"] is None and fit["points"] == 2
+    assert main(["model", "--fit", str(path)]) == 0
+    assert "R² = n/a" in capsys.readouterr().out
+    for bad, phrase in (("0.2,nan\n5,48\n", "velocity_mm_s = nan"), ("-1,3\n5,48\n", "density_ratio = -1"),
+                        ("inf,3\n5,48\n", "density_ratio = inf")):
+        path.write_text("density_ratio,velocity_mm_s\n" + bad)
+        assert main(["model", "--fit", str(path)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert phrase in err and "line 2" in err and len(err.splitlines()) == 1

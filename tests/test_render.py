@@ -137,3 +137,33 @@ def test_core_modules_do_not_import_pygame_or_matplotlib():
     code = (f"import importlib, sys; [importlib.import_module(m) for m in {modules!r}];"
             "bad = [m for m in ('pygame', 'matplotlib') if m in sys.modules]; print(bad); sys.exit(bool(bad))")
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+@pytest.mark.parametrize("size,panels", [((1280, 720), 1), ((1280, 720), 2), ((1280, 720), 3), ((640, 240), 2),
+                                         ((1920, 1080), 1)])
+@pytest.mark.parametrize("view", ["lab", "container"])
+def test_the_inset_never_covers_a_wall(size, panels, view):
+    experiment = Experiment(load_scene("smoke", {"duration_s": 0.3}))
+    panel = (size[0] // panels, size[1])
+    renderer = Renderer(experiment, panel, view=view)
+    inset = renderer._inset_rect()
+    surface = pygame.Surface(panel)
+    travel = experiment.world.drive.amplitude_m if view == "lab" else 0.0
+    for offset in (-travel, 0.0, travel):  # wherever the moving box is
+        for wall in renderer._draw_box(surface, 0, 0, offset):
+            assert not inset.colliderect(wall.inflate(-2, -2)), (size, panels, view, offset)
+    assert surface.get_rect().contains(inset)
+
+
+def test_the_inset_scale_fits_the_measured_trajectory_and_the_hud_says_why_a_side_stopped():
+    from sandbox.core.errors import NumericalError
+    from sandbox.show.render import inset_scale_mm
+
+    y = [24.0, 24.1, 24.05, 24.3]
+    lo, hi = inset_scale_mm(y)
+    assert lo < 24.0 and hi > 24.3 and hi - lo < 2.0  # a 0.3 mm trajectory fills the plot, not 1 % of it
+    experiment = Experiment(load_scene("smoke", {"guards.max_speed_factor": 0.05}))
+    renderer = Renderer(experiment, (640, 480))
+    with pytest.raises(NumericalError):
+        experiment.run()
+    assert "(stopped: speed guard tripped)" in renderer.hud_lines()[2]

@@ -156,3 +156,20 @@ def test_a_real_process_prints_no_traceback(tmp_path):
 def test_scene_from_dict_refuses_what_load_refuses():
     with pytest.raises(ValueError, match="box.width_m"):
         scene_from_dict({"box": {"width_m": "wide"}})
+
+
+def test_contradictory_overrides_are_refused_exactly_as_in_a_file(tmp_path, capsys):
+    both = write_scene(tmp_path, "[shaking]\ngamma = 3.0\namplitude_m = 0.01\n")
+    assert main(["run", str(both), "--quiet"]) == 2
+    in_file = capsys.readouterr().err.strip()
+    assert main(["run", str(write_scene(tmp_path, "", "plain.toml")), "--set", "shaking.gamma=3.0", "--set",
+                 "shaking.amplitude_m=0.01", "--quiet"]) == 2
+    by_set = capsys.readouterr().err.strip()
+    reason = "shaking.amplitude_m = 0.01: allowed: set shaking.gamma or shaking.amplitude_m, not both"
+    assert reason in in_file and reason in by_set and "(--set shaking.amplitude_m)" in by_set
+    with pytest.raises(Exception, match="not both"):
+        load_scene("smoke", {"shaking.gamma": 3.0, "shaking.amplitude_m": 0.01})
+    # one field twice is a contradiction too (a TOML file may not set a key twice)
+    assert main(["run", "smoke", "--set", "seed=1", "--set", "seed=2", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "seed is already set" in err and len(err.splitlines()) == 1

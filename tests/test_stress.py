@@ -27,3 +27,11 @@ def test_quick_stress_map_with_and_without_substepping(tmp_path, capsys):
     png = (after / "stress.png").read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n" and struct.unpack(">II", png[16:24])[0] > 600
     assert "16 of 16 valid cells finished cleanly" in capsys.readouterr().out
+
+
+def test_a_cell_is_labelled_with_the_dt_it_really_ran():
+    from sandbox.studies.stress import cell_overrides, run_cell
+
+    overrides = {**cell_overrides("gamma", 3.0, 0.002), "solver.dt_s": 0.001, "duration_s": 0.1}
+    row = run_cell({"axis": "gamma", "value": 3.0, "dt": 0.002, "overrides": overrides})
+    assert row["status"] == "ok" and row["dt_s"] == 0.001

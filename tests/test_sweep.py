@@ -178,3 +178,124 @@ def test_bad_sweep_options_exit_2_and_write_nothing(tmp_path, capsys):
         assert main(["sweep", "smoke", *extra, "--out", str(out), "--quiet"]) == 2
         assert len(capsys.readouterr().err.strip().splitlines()) == 1
     assert not out.exists()
+
+
+# ----------------------------------------------------------------------------- nothing counted twice (issue 12)
+QUICK = ["--set", "duration_s=0.3", "--quiet"]
+
+
+def test_duplicates_run_once_and_the_fields_the_sweep_owns_cannot_be_varied(tmp_path, capsys):
+    import sandbox as sb
+
+    out = tmp_path / "dup"
+    assert main(["sweep", "smoke", "--ratios", "0.5,0.50,0.5", "--seeds", "1", "--workers", "1", "--out", str(out),
+                 *QUICK]) == 0
+    assert len(_rows(out)) == 1
+    scene = sb.load_scene("smoke", {"duration_s": 0.3})
+    runs = sb.sweep(scene, ratios=[0.5, 0.5], seeds=[0, 0], vary={"shaking.gamma": [3, 3.0]}, workers=1)
+    assert len(runs) == 1
+    capsys.readouterr()
+    for vary, owner in (("intruder.density_ratio=0.2,5", "--ratios"), ("seed=1,2", "--seeds")):
+        assert main(["sweep", "smoke", "--ratios", "0.5", "--vary", vary, "--out", str(tmp_path / "v"), *QUICK]) == 2
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and owner in err and "Traceback" not in err
+        with pytest.raises(sb.InputError, match="is what (ratios|seeds) sets"):
+            sb.sweep(scene, ratios=[0.5], vary={vary.split("=")[0]: [1, 2]})
+    assert not (tmp_path / "v").exists()
+
+
+def test_a_folder_is_a_sweep_of_one_condition_and_other_ones_are_refused(tmp_path, capsys):
+    out = tmp_path / "one"
+    base = ["sweep", "smoke", "--ratios", "0.5", "--seeds", "1", "--workers", "1", "--out", str(out), *QUICK]
+    assert main(base) == 0
+    manifest = json.loads((out / "sweep.json").read_text())
+    assert manifest["scene"] == "smoke" and manifest["overrides"] == {"duration_s": 0.3} and manifest["vary"] == []
+    before = (out / "results.csv").read_bytes()
+    capsys.readouterr()
+    for other in (["sweep", "reverse_buoyancy_light", "--ratios", "0.5", "--seeds", "1", "--out", str(out), *QUICK],
+                  [*base, "--set", "shaking.gamma=3"],
+                  [*base, "--vary", "shaking.gamma=3,4"]):
+        assert main(other) == 2, other
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and "holds a sweep of smoke" in err, err
+        assert (out / "results.csv").read_bytes() == before
+    # the same condition with more ratios and seeds extends it; another seed base (--set seed) is the same condition
+    assert main([*base[:3], "0.5,3", "--seeds", "2", *base[6:]]) == 0
+    assert main([*base, "--set", "seed=5"]) == 0
+    assert len(_rows(out)) == 5
+    # a folder from before sweep.json: its rows say what it is a sweep of
+    (out / "sweep.json").unlink()
+    assert main(["sweep", "reverse_buoyancy_light", "--ratios", "0.5", "--seeds", "1", "--out", str(out), *QUICK]) == 2
+    assert "holds a sweep of smoke" in capsys.readouterr().err
+
+
+def test_one_sweep_per_folder_and_a_dead_sweeps_lock_is_taken_over(tmp_path, capsys):
+    out = tmp_path / "locked"
+    out.mkdir()
+    holder = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    try:
+        (out / ".sweep.lock").write_text(json.dumps({"pid": holder.pid, "host": socket.gethostname()}))
+        argv = ["sweep", "smoke", "--ratios", "0.5", "--seeds", "1", "--workers", "1", "--out", str(out), *QUICK]
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert f"another sweep (pid {holder.pid}" in err and len(err.splitlines()) == 1
+        assert not (out / "results.csv").exists()
+    finally:
+        holder.kill()
+        holder.wait()
+    assert main(argv) == 0  # its process is dead now: the lock is stale and taken over
+    assert len(_rows(out)) == 1 and not (out / ".sweep.lock").exists()
+
+
+def _children(pid):
+    from pathlib import Path
+
+    kids = []
+    for path in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = path.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(path.parent.name))
+    return kids
+
+
+def _running(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as handle:
+            return handle.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_workers_of_a_killed_sweep_do_not_outlive_it(tmp_path):
+    expected = {signal.SIGTERM: 143, signal.SIGINT: 130, signal.SIGKILL: -signal.SIGKILL}
+    sweeps = {}
+    for sig in expected:
+        out = tmp_path / sig.name
+        sweeps[sig] = (out, subprocess.Popen(
+            [sys.executable, "-m", "sandbox", "sweep", "smoke", "--ratios", "0.5,3", "--seeds", "2", "--set",
+             "duration_s=20", "--workers", "2", "--out", str(out), "--quiet"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+    workers = {}
+    deadline = time.time() + 60
+    for sig, (_, proc) in sweeps.items():
+        while len(_children(proc.pid)) < 2 and proc.poll() is None and time.time() < deadline:
+            time.sleep(0.1)
+        workers[sig] = _children(proc.pid)
+        assert len(workers[sig]) >= 2, f"{sig.name}: the sweep never started its workers"
+    time.sleep(0.5)  # the workers are inside their first run
+    for sig, (_, proc) in sweeps.items():
+        assert proc.poll() is None, f"{sig.name}: the sweep ended before it could be killed"
+        proc.send_signal(sig)
+    for sig, (out, proc) in sweeps.items():
+        _, stderr = proc.communicate(timeout=30)
+        assert proc.returncode == expected[sig], (sig.name, stderr)
+        assert "Traceback" not in stderr, stderr
+        deadline = time.time() + 10
+        while any(_running(pid) for pid in workers[sig]) and time.time() < deadline:
+            time.sleep(0.1)
+        assert not any(_running(pid) for pid in workers[sig]), f"{sig.name}: a worker outlived its sweep"
+        assert (out / ".sweep.lock").exists() == (sig == signal.SIGKILL)  # a clean exit releases the lock

@@ -77,3 +77,25 @@ def test_tracker_can_stop_on_precision():
     assert tracker.stop_reason == "precision"
     est = tracker.estimate()
     assert est.ci95_m_s < 0.1 * abs(est.velocity_m_s) and direction(est) == "sink"
+
+
+def test_where_nothing_can_move_the_verdict_is_still():
+    # a tight interval away from zero, but 0.07 mm over 3 s: settling creep, not a rise
+    t = np.arange(36) * 0.085
+    creep = fit_velocity(t, 0.024 + 2.3e-5 * t + 1e-7 * np.sin(t))
+    assert direction(creep) == "rise"  # the interval alone says so
+    assert direction(creep, still_below_m=0.0025) == "still"
+    assert direction(creep, gamma=0.9) == "still"  # Γ <= 1: the bed never lifts
+    moving = fit_velocity(t, 0.024 + 0.01 * t)
+    assert direction(moving, gamma=4.7, still_below_m=0.0025) == "rise"
+    # without a fit, the first-to-last displacement decides: an intruder that starts at the surface has not risen
+    assert direction(None, "reached_surface", displacement_m=0.0002, still_below_m=0.0025) == "still"
+    assert direction(None, "reached_surface", displacement_m=0.03, still_below_m=0.0025) == "rise"
+
+
+def test_a_run_below_gamma_one_is_still():
+    from sandbox.core.experiment import Experiment
+    from sandbox.core.scene import load_scene
+
+    summary = Experiment(load_scene("smoke", {"shaking.gamma": 0.9, "duration_s": 3.0})).run()
+    assert summary["direction"] == "still"

@@ -104,6 +104,7 @@ def plan(scene: Scene, ratios: Sequence[float], seeds: Sequence[int], vary: Mapp
     ratio) is validated once, not once per seed (100 000 seeds plan in a second, not in thirty).
     """
     raw, overrides = _rebuild(scene)
+    base_hash = scene.content_hash  # a property that hashes every field: once, not twice per task
     keys = list(vary)
     tasks = []
     for combo in itertools.product(*(vary[k] for k in keys)):
@@ -114,9 +115,9 @@ def plan(scene: Scene, ratios: Sequence[float], seeds: Sequence[int], vary: Mapp
             scene_from_dict(raw, source=scene.source, name=scene.name, overrides={**base, "seed": seeds[0]})
             for seed in seeds:
                 over = {**base, "seed": seed}
-                key = json.dumps({"scene": scene.content_hash, "overrides": over}, sort_keys=True)
+                key = json.dumps({"scene": base_hash, "overrides": over}, sort_keys=True)
                 task_id = hashlib.sha256(key.encode()).hexdigest()[:16]
-                tasks.append(Task(task_id, scene.name, scene.source, raw, scene.content_hash, over, group))
+                tasks.append(Task(task_id, scene.name, scene.source, raw, base_hash, over, group))
     return tasks
 
 
@@ -336,7 +337,7 @@ def _execute_dask(tasks: list[Task], client, own: bool) -> Iterator[tuple[Task, 
     try:
         futures = {client.submit(run_task, task.payload(), key=f"sandbox-run-{task.task_id}", pure=False): task
                    for task in tasks}
-        for future in dask_completed(futures):
+        for future in dask_completed(futures, loop=client.loop):
             yield futures[future], _result_or_failure(future)
     finally:
         if own:
@@ -414,7 +415,11 @@ def _vary_table(vary) -> dict[str, list]:
         values = [values] if isinstance(values, (str, int, float)) else list(values)
         if not values:
             raise invalid(f"vary[{key!r}]", values, "at least one value")
-        unique = {json.dumps(v, sort_keys=True, default=str): v for v in values}
+        unique: dict[str, Any] = {}
+        for value in values:  # 3 and 3.0 are one value: the same physics, or the run would be counted twice
+            same = (repr(float(value)) if isinstance(value, numbers.Real) and not isinstance(value, bool)
+                    else json.dumps(value, sort_keys=True, default=str))
+            unique.setdefault(same, value)
         table[key] = list(unique.values())
     return table
 
