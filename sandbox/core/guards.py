@@ -2,7 +2,7 @@
 
 Checked at every strobe (once per drive cycle) from one batch read of the bodies and one of
 the contacts, never per body per step in Python; and after every physics step, on the intruder
-alone (its centre finite and inside the box: :meth:`sandbox.core.world.World.step`), so a run that
+alone (its centre finite and within the box's outer faces: :meth:`sandbox.core.world.World.step`), so a run that
 blows up stops within a step, not a cycle later (by then the state can be infinite and pymunk's
 spatial hash never returns). Each guard names what broke, when, and the setting that helps: the
 physics step is ``solver.dt_s`` split into substeps by ``solver.max_travel_ratio``, so when the scene
@@ -86,7 +86,7 @@ class Guards:
         t = halted["time_s"]
         x, y = halted["intruder_x_m"], halted["intruder_y_m"]
         finite = math.isfinite(x) and math.isfinite(y)
-        what = (f"the intruder left the box (centre at x = {x:.3g} m, y = {y:.3g} m)" if finite
+        what = (f"the intruder went through a wall (centre at x = {x:.3g} m, y = {y:.3g} m)" if finite
                 else "the intruder's position went non-finite")
         self._trip("escaped" if finite else "non_finite",
                    f"{what} at t = {t:.4f} s (cycle {cycle}, physics step {halted['physics_step']}); {self.hint()}",

@@ -122,10 +122,12 @@ class World:
             self.space, np.append(self._bead_rows, self._intruder_row),
             np.append(self.bead_radii, self.scene.intruder.radius_m), self._batch_rows)
         self._intruder_gas_factor = 0.0
-        # the per-step guard: the intruder's centre must stay inside the box (as the strobe's escape guard
-        # counts it); a comparison with NaN is false, so a non-finite state stops it too
-        tol = scene.guards.escape_tolerance_ratio * self.mean_bead_radius
-        self._inside = (-tol, scene.box.width_m + tol, -tol, scene.box.height_m + tol)
+        # the per-step guard: the intruder's centre must stay within the box's outer faces (beyond them it has
+        # gone through a wall; a dip into a wall's thickness is the contacts' business, which push it back and
+        # the strobe's overlap and escape guards judge); a comparison with NaN is false, so a non-finite
+        # state stops it too
+        reach = scene.box.wall_thickness_m + scene.guards.escape_tolerance_ratio * self.mean_bead_radius
+        self._inside = (-reach, scene.box.width_m + reach, -reach, scene.box.height_m + reach)
         self.halted: dict | None = None  # set when the per-step guard stopped the stepping
         if settle:
             self.settle()
@@ -282,8 +284,8 @@ class World:
         """Advance ``steps`` scene steps (each ``substeps`` physics steps). The drive is evaluated
         from the integer physics-step count, never from an accumulated time.
 
-        After every physics step the intruder's centre is checked (finite, inside the box): when it is
-        not, stepping stops there and :attr:`halted` says where and when (the experiment's guards then
+        After every physics step the intruder's centre is checked (finite, within the box's outer faces):
+        when it is not, stepping stops there and :attr:`halted` says where and when (the experiment's guards then
         stop the run). Nothing steps a halted world.
         """
         if self.halted is not None:
