@@ -250,7 +250,9 @@ def cli_message(exc: InputError, flags: dict[str, str] | None = None, overrides:
 
 def _shown(value: Any) -> str:
     if isinstance(value, (list, tuple)):
-        return ",".join(str(v) for v in value)
+        return ",".join(_shown(v) for v in value)
+    if isinstance(value, float):
+        return f"{value:g}"
     return str(value)
 
 
@@ -397,6 +399,9 @@ def human_summary(s: dict) -> str:
         measured = (f"{s['scene']} (seed {s['seed']}): the intruder {verb}: v = {s['velocity_mm_s']:+.2f} "
                     f"± {s['velocity_ci95_mm_s']:.2f} mm/s (95 % CI, {s['samples_used']} strobe samples; "
                     f"stopped: {s['stop_reason']})")
+        if s["direction"] == "still" and abs(s["velocity_mm_s"]) > s["velocity_ci95_mm_s"]:
+            measured += ("; Γ <= 1: the bed never lifts, so nothing migrates" if s["gamma"] <= 1 else
+                         "; it moved less than a bead radius over the run: settling, not migration")
     model = (f"model (ν0 = {s['model_nu0_per_s']:g} s⁻¹, Γ = {s['gamma']:.3g}, ρi/ρm = {s['density_ratio']:g}): "
              f"{s['model_velocity_mm_s']:+.2f} mm/s closed form, {s['model_integrated_velocity_mm_s']:+.2f} mm/s "
              f"with the transient")
@@ -626,7 +631,7 @@ def cmd_stress(args) -> int:
 
     overrides = parse_overrides(args.overrides)
     load_scene("smoke", overrides)  # refuse a bad --set before any cell runs
-    with _in_cli_words({"cells": "stress cells"}):
+    with _in_cli_words({"cells": "stress cells", "out": "--out"}):
         summary = run_stress(args.out, quick=args.quick, workers=args.workers, progress=not args.quiet,
                              overrides=overrides, allow_long=args.allow_long)
     print(f"{summary['stable']} of {summary['valid']} valid cells finished cleanly "

@@ -65,7 +65,7 @@ def test_runs_renders_sweeps_stress_and_view_that_cannot_finish_are_refused_in_o
          "even with allow_long"),
         (["run", "smoke", "--set", "beads.count=1000000000", "--set", "box.width_m=300", "--set", "box.height_m=300",
           "--set", "duration_s=0.001", "--set", "settle_s=0"], "beads.count = 1000000000", "GB of memory"),
-        (["render", "smoke", "--out", "v.mp4", "--fps", "1e9"], "--fps 1000000000.0", "lower --fps"),
+        (["render", "smoke", "--out", "v.mp4", "--fps", "1e9"], "--fps 1e+09", "lower --fps"),
         (["render", "smoke", "--out", "v.mp4", "--speed", "1e-9"], "--speed 1e-09", "raise --speed"),
         (["render", "smoke", "--out", "v.gif", "--speed", "0.01", "--duration", "3"], "GB of GIF", ".mp4"),
         (["sweep", "smoke", "--ratios", "0.5,3", "--seeds", "100000", "--out", "s"], "--seeds 100000",

@@ -21,7 +21,7 @@ from pathlib import Path
 from types import ModuleType
 
 from ...core.errors import InputError
-from ...core.outputs import clean_for_json, write_json
+from ...core.outputs import clean_for_json, output_dir, write_json
 
 DEFAULT_OUT = Path("benchmarks/results")
 QUICK_OUT = Path(tempfile.gettempdir()) / "sandbox-bench-quick"
@@ -81,14 +81,14 @@ def run_cases(cases: dict[str, ModuleType], names: list[str], quick: bool, out: 
     if quick and _holds_full_results(out, cases):
         raise InputError(f"{out}: quick results never go into the committed results directory, nor any directory of full results; "
                          "allowed: another directory (the default is a scratch directory)")
-    out.mkdir(parents=True, exist_ok=True)
     results = {"machine": machine(), "quick": quick}
-    for name in names:
-        start = time.perf_counter()
-        result = cases[name].run(quick, out)
-        result["case_wall_time_s"] = time.perf_counter() - start
-        result["machine"] = results["machine"]
-        result["quick"] = quick
-        write_json(out / f"{name}{'-quick' if quick else ''}.json", clean_for_json(result))
-        results[name] = result
+    with output_dir(out):
+        for name in names:
+            start = time.perf_counter()
+            result = cases[name].run(quick, out)
+            result["case_wall_time_s"] = time.perf_counter() - start
+            result["machine"] = results["machine"]
+            result["quick"] = quick
+            write_json(out / f"{name}{'-quick' if quick else ''}.json", clean_for_json(result))
+            results[name] = result
     return clean_for_json(results)
