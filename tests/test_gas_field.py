@@ -91,7 +91,7 @@ def test_pressure_in_a_closed_packing_decays_by_diffusion(bed):
     # τ = 4 H² ε μ / (π² k P0) (the gas's pressure diffusion, D = kP0/(εμ))
     spacing, k0, dt = 0.0015, 5e-11, 1e-4
     field, state = _field(_square_packing(WIDTH, bed, spacing), spacing, bed=bed, dt=dt, headroom_m=1e-9,
-                          permeability_m2=k0)
+                          permeability_m2=k0, cell_bead_diameters=1.5)
     height = field.grid_height_m
     assert height == pytest.approx(bed, abs=field.h)
     y = (np.arange(field.ny) + 0.5) * field.h
@@ -168,7 +168,7 @@ def test_an_impermeable_disc_feels_twice_the_displaced_volume_force_and_the_darc
     assert _resolved_force(radius, 0.0005, moving=speed) / (-volume * speed * MU / k0) == pytest.approx(1.0, rel=0.10)
     # the model on its coarse grid: equation (2) from the far field and the medium around the disc
     spacing = 0.0015
-    intruder = (WIDTH / 2, BED / 2, radius)
+    intruder = (WIDTH / 2, BED / 2, radius)  # the default intruder_shape: disc
     for cell in (1.5, 2.0):
         field, state = _field(_square_packing(WIDTH, BED, spacing, hole=intruder), spacing, intruder,
                               compressible=False, permeability_m2=k0, cell_bead_diameters=cell)

@@ -309,7 +309,7 @@ def _dask_client(dask):
     address = dask.strip()
     probe_dask_address(address)
     try:
-        client = Client(address, timeout=f"{CONNECT_TIMEOUT_S:g}s", set_as_default=False)
+        client = Client(address, timeout=f"{CONNECT_TIMEOUT_S:g}s")
     except Exception as exc:  # anything the comm layer raises is "not a usable scheduler", said in one line
         raise _dask_error(address, f"cannot connect to a Dask scheduler there ({exc.__class__.__name__}: "
                           f"{str(exc).splitlines()[0] if str(exc) else ''})") from None

@@ -11,9 +11,14 @@ overhead              the sandbox's step loop (drive, tracker, guards) against b
                       ``space.step``
 scaling               µs per disc-step and memory per disc, 100 to 5000 discs
 pareto                intruder velocity error against wall time over solver settings
-time-to-answer        wall time to the heavy velocity ±10 %: the sandbox, a first-attempt
-(time_to_answer)      pymunk script and Box2D v3 (peers in :mod:`.baselines`)
+time-to-answer        wall time to the heavy velocity ±10 % through ``sandbox measure``:
+(time_to_answer)      one worker, every core, Dask (the speed-up, the same answer), and a
+                      first-attempt pymunk script and Box2D v3 on as many processes
+                      (peers in :mod:`.baselines`)
 render                frame draw time and MP4 export cost
+drag                  the bed's effective drag ν0 and how much of each cycle's slip is kept,
+                      by gas model (a known pull on the intruder while g_eff > 0)
+gas-cost (gas_cost)   wall time per simulated second for each gas model, one core
 ====================  ===================================================================
 
 Each case module has ``NAME``, ``run(quick, out) -> dict`` and ``headline(result) -> str``.
@@ -23,11 +28,11 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from . import overhead, pareto, render, scaling, time_to_answer, validation
+from . import drag, gas_cost, overhead, pareto, render, scaling, time_to_answer, validation
 from .runner import DEFAULT_OUT, QUICK_OUT, default_out, machine, median_time, run_cases
 
 CASES: dict[str, ModuleType] = {module.NAME: module for module in
-                                (validation, overhead, scaling, pareto, time_to_answer, render)}
+                                (validation, overhead, scaling, pareto, time_to_answer, render, drag, gas_cost)}
 
 
 def describe(name: str) -> str:
