@@ -115,7 +115,9 @@ def _displacement(**overrides):
 
 def test_with_gas_heavy_rises_and_light_sinks_and_without_gas_light_rises():
     heavy, up = _displacement(**{"gas.model": "darcy", "intruder.density_ratio": 5.0, "duration_s": 12.0})
-    assert heavy["stop_reason"] == "reached_surface" and heavy["velocity_mm_s"] > 0 and up > 0.02
+    # (it may cross in too few cycles for a fit: reaching the surface is the answer)
+    assert heavy["stop_reason"] == "reached_surface" and heavy["direction"] == "rise" and up > 0.02
+    assert heavy["velocity_mm_s"] is None or heavy["velocity_mm_s"] > 0
     for seed in (0, 1):
         light, down = _displacement(**{"gas.model": "darcy", "intruder.density_ratio": 0.2, "duration_s": 12.0,
                                        "seed": seed})
