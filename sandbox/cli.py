@@ -603,6 +603,9 @@ def cmd_view(args) -> int:
     from .show.viewer import Viewer, display_problem
 
     problem = display_problem()  # before the bed is built: without a display the window would never show
+    requested = os.environ.get("SDL_VIDEODRIVER", "").strip().lower()
+    if not problem and requested in ("dummy", "offscreen") and args.frames is None:
+        problem = f"SDL_VIDEODRIVER={requested} draws nowhere and nothing could close it; give --frames N"
     if problem:
         raise InputError(f"sandbox view: cannot open a window: {problem}; use `sandbox render` for headless "
                          "video (or SDL_VIDEODRIVER=dummy with --frames N for a scripted run)")

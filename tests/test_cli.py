@@ -31,3 +31,13 @@ def test_view_without_a_display_ends_at_once_with_a_clear_message():
     assert done.returncode == 2 and time.perf_counter() - start < 15
     lines = [line for line in done.stderr.strip().splitlines() if line.startswith("sandbox")]
     assert len(lines) == 1 and "cannot open a window" in lines[0] and "Traceback" not in done.stderr
+
+
+def test_view_with_a_driver_that_draws_nowhere_needs_frames():
+    env = {**os.environ, "SDL_VIDEODRIVER": "dummy"}
+    done = subprocess.run([sys.executable, "-m", "sandbox", "view", "smoke"], capture_output=True, text=True,
+                          timeout=30, env=env)
+    assert done.returncode == 2 and "give --frames N" in done.stderr and len(done.stderr.strip().splitlines()) == 1
+    done = subprocess.run([sys.executable, "-m", "sandbox", "view", "smoke", "--frames", "2", "--size", "320x240"],
+                          capture_output=True, text=True, timeout=60, env=env)
+    assert done.returncode == 0, done.stderr

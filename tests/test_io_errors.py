@@ -96,3 +96,39 @@ def test_output_files_are_0644(tmp_path, capsys):
     for name in ("summary.json", "trajectory.csv"):
         assert stat.S_IMODE((out / name).stat().st_mode) == 0o666 & ~mask, name
     assert not list(Path(out).glob(".*"))  # no temporary left
+
+
+@pytest.fixture
+def full_dir(tmp_path):
+    """A real full filesystem: a 64 kB tmpfs, filled (needs the right to mount; skipped without it)."""
+    mount = tmp_path / "full"
+    mount.mkdir()
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mount)], capture_output=True)
+    if done.returncode != 0:
+        pytest.skip("cannot mount a small tmpfs here (needs root)")
+    try:
+        with open(mount / "filler", "wb") as handle:
+            try:
+                handle.write(b"x" * 1_000_000)
+                handle.flush()
+            except OSError:
+                pass
+        yield mount
+    finally:
+        subprocess.run(["umount", str(mount)], capture_output=True)
+
+
+@linux_only
+def test_a_full_disk_is_one_line_naming_the_path_and_leaves_nothing(full_dir, capsys):
+    cases = [["run", "smoke", "--set", "duration_s=0.2", "--out", str(full_dir / "run")],
+             ["sweep", "smoke", "--ratios", "0.5", "--seeds", "1", "--set", "duration_s=0.2", "--out",
+              str(full_dir / "sweep")],
+             ["render", "smoke", "--duration", "0.2", "--size", "160x120", "--out", str(full_dir / "clip.mp4")],
+             ["render", "smoke", "--duration", "0.2", "--size", "160x120", "--out", str(full_dir / "clip.gif")],
+             ["render", "smoke", "--duration", "0.2", "--size", "160x120", "--out", str(full_dir / "frames")]]
+    for argv in cases:
+        done = _sandbox(*argv, "--quiet")
+        assert done.returncode == 2, (argv, done.stderr)
+        line = _one_line(done.stderr)
+        assert str(full_dir) in line and "No space left on device" in line, line
+    assert [p.name for p in full_dir.iterdir()] == ["filler"]

@@ -10,8 +10,11 @@ nothing half-written. No window and no display: only pygame Surfaces.
 
 from __future__ import annotations
 
+import io
 import math
 import os
+import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -109,15 +112,28 @@ class FrameSink:
                 str(self.partial), size, fps=fps, codec="gif", pix_fmt_out="rgb8", quality=None,
                 macro_block_size=1, output_params=["-filter_complex", "split[a][b];[a]palettegen[p];[b][p]paletteuse",
                                                    "-f", "gif"], ffmpeg_log_level="error")
-        self._writer.send(None)  # start ffmpeg
+        # ffmpeg's own messages go to a log of ours, not to the terminal: a failure is then told in one line,
+        # with ffmpeg's reason (the first send starts the process, which inherits fd 2 as it is at that moment)
+        self._log = tempfile.TemporaryFile()
+        sys.stderr.flush()
+        saved = os.dup(2)
+        try:
+            os.dup2(self._log.fileno(), 2)
+            self._writer.send(None)  # start ffmpeg
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
 
     def write(self, surface: pygame.Surface) -> None:
         if self.kind == "png":
             path = self.out / f"frame_{self.frames:06d}.png"
+            encoded = io.BytesIO()  # encoded in memory, written by Python: a full disk is an OSError, not libpng's
+            pygame.image.save(surface, encoded, path.name)
             try:
-                pygame.image.save(surface, str(path))
-            except pygame.error as exc:  # pygame says a full disk its own way
-                raise OSError(None, str(exc), str(path)) from None
+                path.write_bytes(encoded.getvalue())
+            except OSError:
+                path.unlink(missing_ok=True)
+                raise
         else:
             try:
                 self._writer.send(frame_bytes(surface))
@@ -126,15 +142,32 @@ class FrameSink:
         self.frames += 1
 
     def _ffmpeg_failed(self, exc: Exception) -> InputError:
-        lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
-        told = [line for line in lines if not line.startswith(("[Errno", "FFMPEG", "-", "ffmpeg", "/"))
-                and "imageio" not in line]
-        reason = told[-1] if told else (lines[0] if lines else exc.__class__.__name__)
+        reason = self._ffmpeg_reason()
+        if reason is None:
+            lines = [line.strip() for line in str(exc).splitlines() if line.strip()]
+            reason = lines[0] if lines else exc.__class__.__name__
         self._writer = None
         if self.partial.exists():
             self.partial.unlink()
         return InputError(f"{self.out}: ffmpeg could not write it ({reason})", field="out", value=str(self.out),
                           detail=f"ffmpeg could not write it ({reason})")
+
+    def _ffmpeg_reason(self) -> str | None:
+        """The most telling line of ffmpeg's log ("No space left on device", ...), without its "[mp4 @ 0x..]" tag."""
+        import re
+
+        try:
+            self._log.seek(0)
+            lines = [re.sub(r"^\[[^]]*\]\s*", "", line.strip()) for line in
+                     self._log.read().decode("utf-8", "replace").splitlines() if line.strip()]
+        except (OSError, AttributeError):
+            return None
+        if not lines:
+            return None
+        for line in lines:
+            if re.search(r"No space|Permission|Read-only|No such file|Invalid", line):
+                return line
+        return lines[0]
 
     def close(self, keep: bool = True) -> None:
         if self._writer is not None:
@@ -146,6 +179,12 @@ class FrameSink:
                     self._writer = writer
                     raise self._ffmpeg_failed(exc) from None
             if keep:
+                # ffmpeg's exit is not checked by the writer: a GIF (its palette is written at the end) on a full
+                # disk came out as 0 bytes and "success". An empty file or an error in the log is a failure.
+                reason = self._ffmpeg_reason() or ""
+                if (not self.partial.exists() or self.partial.stat().st_size == 0 or "rror" in reason
+                        or "No space" in reason):
+                    raise self._ffmpeg_failed(RuntimeError("ffmpeg wrote nothing"))
                 os.replace(self.partial, self.out)
             elif self.partial.exists():
                 self.partial.unlink()

@@ -501,8 +501,11 @@ class SweepLock:
                 continue
             try:
                 os.write(fd, me.encode())
-            finally:
+            except OSError:
                 os.close(fd)
+                self.path.unlink(missing_ok=True)  # a full disk: leave no empty lock behind
+                raise
+            os.close(fd)
             self.mine = me
             return self
         raise InputError(f"{self.out}: another sweep took the lock first", field="out", value=str(self.out),
