@@ -106,16 +106,18 @@ def displacement_into_phase_exact(gamma: float, frequency_hz: float, nu0_per_s: 
     if alpha == 0.0:
         return np.zeros_like(elapsed) if elapsed.ndim else 0.0
     w = 2 * math.pi * frequency_hz
-    a = g * (density_ratio - 1.0) / density_ratio
     k = nu0_per_s / density_ratio
-    d = k * k + w * w
+    # written with a/k = g(ρi − ρm)/ν0 and r = ω/k, so a stiff phase (k → ∞: a very light intruder,
+    # a huge ν0) neither overflows nor cancels
+    a_over_k = g * (density_ratio - 1.0) / nu0_per_s
+    r = w / k
     t0 = -alpha / w
 
     def particular_velocity(t):
-        return a * (gamma * (k * np.cos(w * t) + w * np.sin(w * t)) / d - 1.0 / k)
+        return a_over_k * (gamma * (np.cos(w * t) + r * np.sin(w * t)) / (1.0 + r * r) - 1.0)
 
     def particular_position(t):  # antiderivative of particular_velocity
-        return a * (gamma * (k * np.sin(w * t) - w * np.cos(w * t)) / (w * d) - t / k)
+        return a_over_k * (gamma * (np.sin(w * t) - r * np.cos(w * t)) / (w * (1.0 + r * r)) - t)
 
     transient = -particular_velocity(t0) * (1.0 - np.exp(-k * elapsed)) / k
     out = particular_position(t0 + elapsed) - particular_position(t0) + transient
@@ -150,12 +152,34 @@ class ModelPrediction:
         return asdict(self)
 
 
+# RK4 needs k·h <= 0.5 on the damping term k = ν0ρm/ρi: a stiff phase (a very light intruder, a huge ν0, a very
+# slow drive) would take billions of steps. Beyond this many the exact solution of the same equation is used.
+RK4_MAX_STEPS = 20_000
+
+
+def rk4_steps_needed(gamma: float, frequency_hz: float, nu0_per_s: float, density_ratio: float) -> float:
+    """The steps :func:`cycle_displacement_rk4` takes by default (a float: it can be astronomically large)."""
+    damping = nu0_per_s / density_ratio
+    return max(400.0, math.ceil(min(2.0 * damping * active_time(gamma, frequency_hz), 1e300)))
+
+
+def integrated_cycle_displacement(gamma: float, frequency_hz: float, nu0_per_s: float, density_ratio: float) -> float:
+    """Displacement (m) over one active phase, transient kept, in bounded time.
+
+    RK4 (the general path) while it needs at most :data:`RK4_MAX_STEPS` steps, else the exact solution
+    (:func:`cycle_displacement_exact`): the same equation, so the same number to rounding.
+    """
+    if rk4_steps_needed(gamma, frequency_hz, nu0_per_s, density_ratio) <= RK4_MAX_STEPS:
+        return cycle_displacement_rk4(gamma, frequency_hz, nu0_per_s, density_ratio)
+    return float(cycle_displacement_exact(gamma, frequency_hz, nu0_per_s, density_ratio))
+
+
 def predict(gamma: float, nu0_per_s: float, density_ratio: float, frequency_hz: float = 11.7) -> ModelPrediction:
-    """Closed form and cycle-by-cycle integration of the model for one set of conditions."""
+    """Closed form and cycle-by-cycle integration of the model for one set of conditions (bounded time)."""
     active = gamma > 1.0
     F = drift_coefficient(gamma, nu0_per_s)
     v = closed_form_velocity(gamma, nu0_per_s, density_ratio)
-    per_cycle = cycle_displacement_rk4(gamma, frequency_hz, nu0_per_s, density_ratio)
+    per_cycle = integrated_cycle_displacement(gamma, frequency_hz, nu0_per_s, density_ratio)
     damping_over_omega = nu0_per_s / density_ratio / (2 * math.pi * frequency_hz)
     if not active:
         note = f"Γ = {gamma:g} <= 1: the apparent gravity never reverses, no active phase, v = 0"
@@ -200,7 +224,8 @@ class LineFit:
     ``slope``/``intercept`` come from a free straight line; the paper's check is
     ``slope_over_minus_intercept`` ≈ 1. ``F_mm_s`` is the one-parameter fit v = F(ρi/ρm − 1) and
     ``nu0_per_s`` the drag constant it implies at the given Γ. Uncertainties are standard errors,
-    scaled up by the reduced χ² when the points scatter more than their own error bars say.
+    scaled up by the reduced χ² when the points scatter more than their own error bars say. With two
+    points the line is exact: R² and (without error bars) the line's standard errors are NaN, not 1 and 0.
     """
 
     points: int
@@ -228,6 +253,11 @@ def fit_line(density_ratio, velocity_mm_s, velocity_se_mm_s=None, gamma: float =
     if x.shape != y.shape or x.ndim != 1:
         raise ValueError("density_ratio and velocity_mm_s must be 1-D arrays of equal length")
     n = x.size
+    for name, values, positive in (("density_ratio", x, True), ("velocity_mm_s", y, False)):
+        bad = ~np.isfinite(values) | ((values <= 0) if positive else False)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ValueError(f"{name}[{i}] = {values[i]!r}: allowed: a finite number{' > 0' if positive else ''}")
     if n < 2 or np.ptp(x) == 0:
         raise ValueError("a line needs at least two points at different density ratios")
     if velocity_se_mm_s is None:
@@ -249,10 +279,13 @@ def fit_line(density_ratio, velocity_mm_s, velocity_se_mm_s=None, gamma: float =
     cov = np.linalg.inv(normal)
     slope, intercept = cov @ (design.T @ (w * y))
     residual = y - (slope * x + intercept)
-    cov = cov * scale(residual, n - 2)
+    # two points fit any line exactly: no residual is left to estimate a scatter from (unless the points bring
+    # their own errors) and R² is 1 by construction, so neither is reported (NaN; null in JSON)
+    exact = n == 2
+    cov = cov * (scale(residual, n - 2) if not (exact and not absolute) else float("nan"))
     slope_se, intercept_se = np.sqrt(np.diag(cov))
     ss_tot = float(np.sum((y - y.mean()) ** 2))
-    r2 = 1.0 - float(np.sum(residual**2)) / ss_tot if ss_tot > 0 else float("nan")
+    r2 = 1.0 - float(np.sum(residual**2)) / ss_tot if ss_tot > 0 and not exact else float("nan")
     # ratio q = slope / (−intercept), delta method
     q = slope / -intercept if intercept != 0 else float("nan")
     grad = np.array([1.0 / -intercept, slope / intercept**2]) if intercept != 0 else np.full(2, np.nan)

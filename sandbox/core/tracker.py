@@ -174,13 +174,30 @@ class IntruderTracker:
                         self.dense_surface))
 
 
-def direction(estimate: VelocityEstimate | None, stop_reason: str | None = None) -> str:
+def direction(estimate: VelocityEstimate | None, stop_reason: str | None = None, *, gamma: float | None = None,
+              displacement_m: float | None = None, still_below_m: float | None = None) -> str:
     """rise or sink when the intruder reached the surface or the floor (that answers the question,
     whatever a fit of its in-bed samples says, and however few there were: an intruder can cross the
     bed in a few cycles at a strong drive); otherwise rise or sink when the 95 % interval excludes
     zero, else still (also with no velocity to fit: the interface has three values).
+
+    Where nothing can move it is still, whatever the interval says: ``gamma`` <= 1 (the box never
+    accelerates down faster than g, so the bed never lifts), or a displacement over the run below
+    ``still_below_m`` (a bead radius: 0.06 mm of settling creep over a long quiet run is a tight
+    interval away from zero, not a rise). The displacement is the fit's, |v|·(its time span), or,
+    without a fit or when the intruder reached the surface or floor, ``displacement_m`` (first to
+    last strobe: one that started at the surface has not risen).
     """
+    if gamma is not None and gamma <= 1.0:
+        return "still"
     reached = {"reached_surface": "rise", "reached_floor": "sink"}.get(stop_reason)
+    if still_below_m is not None:
+        if estimate is not None and reached is None:
+            moved = abs(estimate.velocity_m_s) * (estimate.t_end_s - estimate.t_start_s)
+        else:
+            moved = None if displacement_m is None else abs(displacement_m)
+        if moved is not None and moved < still_below_m:
+            return "still"
     if reached is not None:
         return reached
     if estimate is None:
