@@ -200,6 +200,7 @@ def _add_measure_parser(sub) -> None:
     measure.add_argument("--out", type=Path, help="directory for results.csv (as a sweep's) and measure.json; "
                                                   "resumable")
     measure.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
+    _add_allow_long(measure)
     _add_quiet(measure)
 
 
@@ -719,7 +720,7 @@ def cmd_measure(args) -> int:
         try:
             answer = measure(scene, precision=args.precision, workers=args.workers, dask=args.dask,
                              max_seeds=DEFAULT_MAX_SEEDS if args.max_seeds is None else args.max_seeds,
-                             out=args.out, progress=not args.quiet)
+                             out=args.out, progress=not args.quiet, allow_long=args.allow_long)
         except NumericalError as exc:
             print(f"sandbox: numerical trouble in {scene.name}: {exc}; the answer below is over the seeds before it",
                   file=sys.stderr)

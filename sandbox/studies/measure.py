@@ -43,6 +43,7 @@ instead of running them.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import multiprocessing
 import numbers
@@ -58,8 +59,9 @@ from typing import Any
 
 from scipy import stats
 
+from ..core import budget
 from ..core.errors import InputError, NumericalError, invalid
-from ..core.outputs import clean_for_json, write_json
+from ..core.outputs import clean_for_json, output_dir, write_json
 from ..core.progress import Progress
 from ..core.scene import Scene, load_scene
 from ..core.summary import RunSummary
@@ -453,7 +455,8 @@ def _check_args(precision, max_seeds, workers, dask) -> None:
 
 
 def measure(scene: Scene | str | Path, *, precision: float = 0.1, workers: int | None = None, dask=None,
-            max_seeds: int = DEFAULT_MAX_SEEDS, out: str | Path | None = None, progress: bool = False) -> Measurement:
+            max_seeds: int = DEFAULT_MAX_SEEDS, out: str | Path | None = None, progress: bool = False,
+            allow_long: bool = False) -> Measurement:
     """The scene's mean velocity over seeds to ±``precision`` (95 %), seeds run in parallel; a :class:`Measurement`.
 
     Seeds ``scene.seed``, ``scene.seed + 1``, ... run on ``workers`` local processes (default: one
@@ -473,7 +476,7 @@ def measure(scene: Scene | str | Path, *, precision: float = 0.1, workers: int |
     :class:`NumericalError`; its ``measurement`` attribute is the answer over the seeds before it.
     """
     from ..core.model import predict
-    from .sweep import ResultsFile, _dask_client, _record, _recorded_summary, _summary_of, plan, run_task
+    from .sweep import SweepLock, plan
 
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
@@ -490,13 +493,29 @@ def measure(scene: Scene | str | Path, *, precision: float = 0.1, workers: int |
         return tasks[seed]
 
     task_of(scene.seed)  # validates the scene's rebuild before anything runs
+    # bounded work: one seed's run, and max_seeds of them over the workers, must finish within the limit
+    parallel = 1 if dask is not None else int(workers or os.cpu_count() or 1)
+    budget.check_many([(budget.run_work(scene), max_seeds)], parallel, allow_long, count_field="max_seeds",
+                      count_value=max_seeds)
     known: dict[int, SeedResult] = {}
     results = None
+    with contextlib.ExitStack() as stack:
+        if out is not None:
+            out = Path(out)
+            if out.exists() and not out.is_dir():
+                raise InputError(f"out = {str(out)!r}: exists and is not a directory", field="out",
+                                 value=str(out), detail="exists and is not a directory")
+            stack.enter_context(output_dir(out))  # an unwritable out is one line; a failed start leaves no folder
+            stack.callback(SweepLock(out).acquire().release)  # one measurement or sweep per folder at a time
+        return _measure_into(scene, out, results, known, task_of, precision, max_seeds, still_below, prediction,
+                             workers, dask, progress)
+
+
+def _measure_into(scene, out, results, known, task_of, precision, max_seeds, still_below, prediction, workers,
+                  dask, progress) -> Measurement:
+    from .sweep import ResultsFile, _dask_client, _record, _recorded_summary, _summary_of, run_task
+
     if out is not None:
-        out = Path(out)
-        if out.exists() and not out.is_dir():
-            raise InputError(f"out = {str(out)!r}: exists and is not a directory", field="out", value=str(out),
-                             detail="exists and is not a directory")
         results = ResultsFile(out / "results.csv")
         recorded = {row["task_id"]: row for row in results.load()}
         for k in range(max_seeds):
@@ -513,9 +532,6 @@ def measure(scene: Scene | str | Path, *, precision: float = 0.1, workers: int |
         from ..core import experiment  # noqa: F401 - imported once here, so forked workers start with it loaded
 
         executor = LocalWorkers(int(workers or os.cpu_count() or 1))
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-
     def finish(seed: int, ok: bool, raw) -> SeedResult:
         task = task_of(seed)
         if not ok:  # the worker, not the seed, failed: not recorded, so a resumed measurement runs it again

@@ -33,3 +33,14 @@ sandbox sweep $SCENE --ratios 0.2,5 --seeds 2 --vary intruder.radius_m=0.01,0.01
 sandbox sweep $SCENE --ratios 0.2,0.5,2,5 --seeds 1 --set beads.radius_m=0.00125 --set beads.count=2800 \
     --set solver.dt_s=0.00025 --set intruder.start_depth=0.5 --set duration_s=12 --quiet \
     --out docs/results/field/fine_beads
+# 7. the shipped light scene as shipped (start 30 % down, 30 s): does it go down in every seed?
+sandbox sweep $SCENE --ratios 0.2 --seeds 4 --quiet --out docs/results/field/shipped_light
+# 8. the convection a heavy, a neutral and a bead-sized intruder drive (convection.txt)
+{
+  python3 docs/results/field/convection.py $SCENE --set intruder.density_ratio=5 --set intruder.start_depth=0.5
+  python3 docs/results/field/convection.py $SCENE --set intruder.density_ratio=5 --set intruder.start_depth=0.5 --set box.friction=0
+  python3 docs/results/field/convection.py $SCENE --set intruder.density_ratio=1 --set intruder.start_depth=0.5
+  python3 docs/results/field/convection.py $SCENE --set intruder.density_ratio=1 --set intruder.radius_m=0.0025 --set intruder.start_depth=0.1
+  python3 docs/results/field/convection.py reverse_buoyancy_heavy --set intruder.start_depth=0.5 --set gas.permeability_m2=1.07e-10
+  python3 docs/results/field/convection.py reverse_buoyancy_heavy_vacuum --set intruder.density_ratio=1 --set intruder.start_depth=0.5
+} > docs/results/field/convection.txt

@@ -57,7 +57,7 @@ def models(quick: bool) -> dict[str, dict]:
               "darcy (piston)": {"gas.model": "darcy"},
               "field": field}
     if not quick:
-        chosen["field, 2 bead-diameter cells"] = {**field, "gas.cell_bead_diameters": 2.0}
+        chosen["field, 1.5 bead-diameter cells"] = {**field, "gas.cell_bead_diameters": 1.5}
     return chosen
 
 

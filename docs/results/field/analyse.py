@@ -1,0 +1,98 @@
+"""Tables for docs/results/field/README.md from the sweeps beside this script.
+
+    python docs/results/field/analyse.py [FOLDER ...]      (default: every sweep folder here)
+
+Per folder, group (the --vary value) and density ratio: runs, how many went down / up / neither
+(`direction`), the mean fitted velocity over seeds with its 95 % interval (fit.json), the model's, and
+for every run two figures read from its strobe trajectory: the *early* velocity (least squares over
+the first 2 s: the rise or fall before a heavy intruder stalls) and, for runs that did not end at the
+floor or surface, the *stall* depth (median gap between the intruder's top and the bed's
+solid-fraction surface over the second half of the run).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+HERE = Path(__file__).resolve().parent
+EARLY_S = 2.0
+
+
+def _trajectory(folder: Path, task_id: str) -> dict[str, np.ndarray]:
+    with open(folder / "trajectories" / f"{task_id}.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    return {key: np.array([float(r[key]) if r.get(key) not in (None, "") else math.nan for r in rows])
+            for key in ("time_s", "intruder_y_m", "dense_surface_y_m")}
+
+
+def _mean_ci(values: list[float]) -> str:
+    v = np.array([x for x in values if math.isfinite(x)])
+    if v.size == 0:
+        return "—"
+    if v.size == 1:
+        return f"{v[0]:+.1f}"
+    half = stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / math.sqrt(v.size)
+    return f"{v.mean():+.1f} ± {half:.1f}"
+
+
+def table(folder: Path, radius_m: float = 0.0125) -> str:
+    with open(folder / "results.csv", newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    fit = json.loads((folder / "fit.json").read_text())
+    means = {(json.dumps(g["vary"], sort_keys=True), m["density_ratio"]): m for g in fit["groups"] for m in g["per_ratio"]}
+    out = [f"**{folder.name}**", "",
+           "| group | ρi/ρm | runs | down/up/still | fitted v (mm/s) | model | early v, first 2 s | stall: top below the surface (mm) |",
+           "|---|---|---|---|---|---|---|---|"]
+    keys = sorted({(r["group"], float(r["density_ratio"])) for r in rows})
+    for group, ratio in keys:
+        mine = [r for r in rows if r["group"] == group and float(r["density_ratio"]) == ratio]
+        directions = [r["direction"] for r in mine]
+        early, stall = [], []
+        for r in mine:
+            try:
+                traj = _trajectory(folder, r["task_id"])
+            except OSError:
+                continue
+            pick = traj["time_s"] <= traj["time_s"][0] + EARLY_S
+            if pick.sum() >= 3:
+                early.append(1e3 * np.polyfit(traj["time_s"][pick], traj["intruder_y_m"][pick], 1)[0])
+            if r["stop_reason"] == "duration":
+                late = traj["time_s"] >= traj["time_s"][-1] / 2
+                radius = json.loads(r["overrides"]).get("intruder.radius_m", radius_m)
+                gap = traj["dense_surface_y_m"][late] - (traj["intruder_y_m"][late] + radius)
+                if np.isfinite(gap).any():
+                    stall.append(1e3 * float(np.nanmedian(gap)))
+        m = means.get((group, ratio), {})
+        fitted = (f"{m['mean_velocity_mm_s']:+.2f} ± {m['ci95_mm_s']:.2f}"
+                  if m.get("mean_velocity_mm_s") is not None and m.get("ci95_mm_s") is not None else "—")
+        model = f"{m['model_velocity_mm_s']:+.1f}" if m.get("model_velocity_mm_s") is not None else "—"
+        label = ", ".join(f"{k.split('.')[-1]}={v}" for k, v in json.loads(group).items()) or "—"
+        counts = f"{directions.count('sink')}/{directions.count('rise')}/{directions.count('still')}"
+        out.append(f"| {label} | {ratio:g} | {len(mine)} | {counts} | {fitted} | {model} | {_mean_ci(early)} | "
+                   f"{_mean_ci(stall) if stall else '—'} |")
+    out.append("")
+    for g in fit["groups"]:
+        if "slope_mm_s" in g:
+            label = ", ".join(f"{k}={v}" for k, v in g["vary"].items()) or "all runs"
+            out.append(f"- {label}: v = {g['slope_mm_s']:.3g}·ρi/ρm {g['intercept_mm_s']:+.3g} mm/s, R² = "
+                       f"{g['r2']:.2f}, slope/(−intercept) = {g['slope_over_minus_intercept']:.2f}, "
+                       f"F = {g['F_mm_s']:.3g} ± {g['F_se_mm_s']:.2g} mm/s")
+    return "\n".join(out) + "\n"
+
+
+def main(argv: list[str]) -> int:
+    folders = [Path(a) for a in argv] or sorted(p for p in HERE.iterdir() if (p / "results.csv").exists())
+    for folder in folders:
+        print(table(folder, radius_m=0.0125))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
