@@ -205,3 +205,15 @@ def test_the_seeds_pooled_are_the_first_k_whatever_order_they_finish_in():
             assert [r.seed for r in pool["used"]] == [r.seed for r in reference["used"]]
             assert pool["values"] == reference["values"] and pool["stop"] == "precision"
             assert all(seed >= 5 + k for seed in pool["unpooled_seeds"])
+
+
+def test_seeds_cancelled_at_the_stop_end_quietly():
+    # the stop terminates the seeds still running; a worker must not print the CLI's SIGTERM traceback
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "sandbox", "measure", "smoke", *RISING_SET, "--precision", "0.5",
+                           "--workers", "2", "--max-seeds", "12", "--quiet"], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "Traceback" not in done.stderr and "reached" in done.stdout

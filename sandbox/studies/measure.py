@@ -124,6 +124,7 @@ def decide(values: list[float], precision: float, still_below_mm_s: float, max_s
 def _worker_main(conn) -> None:
     """A local worker: run (key, function, argument) jobs from the pipe until it closes."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it terminates us
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a cancelled seed just ends (not the CLI's handler: a traceback)
     while True:
         try:
             job = conn.recv()
