@@ -40,7 +40,9 @@ on ~300 cells would cost more than the physics step).
 Stable at any β·dt: the beads' own response to the gas is implicit. The velocity the gas gives a
 face's solids in the step, Δu = −dt ∇p/(ρ_s φ), changes the source by ∇·(dt/(ρ_s φ)∇p), so the
 face conductance k/μ gains dt/(ρ_s φ) (a projection step). The remaining explicit part is the
-contact forces' lag of one step.
+contact forces' lag of one step: where contacts hold the solids still (a packing pressed on the
+floor), the steady gradient comes out 1/(1 + β dt) of μU/k, β = μ/(k ρ_s φ): 8 % low at 230 µm and
+dt = 1/2000 s, 4 % at 330 µm (a free packing, or an immovable one, is exact; tests/test_gas_field.py).
 
 2D → 3D porosity mapping
 ------------------------
@@ -49,7 +51,7 @@ to the real bed's porosity ε0 = ``gas.porosity``, and solid fractions scale wit
 (1 − ε) = (1 − ε0) φ/φ0, clipped to [``MIN_POROSITY``, ``MAX_POROSITY``]. Permeability from
 Carman–Kozeny, k(ε) = d² ε³/(180 (1 − ε)²), with d = ``gas.grain_diameter_m`` (or scaled so that
 k(ε0) = ``gas.permeability_m2`` when that is given); faces take the harmonic mean of their cells.
-Inside the intruder k is reduced by (1 − f_I)² (it is impermeable).
+The intruder's area counts as the medium around it (see below).
 
 The intruder
 ------------
@@ -59,21 +61,26 @@ p = (G r + B/r) cos θ outside with B = R²(G + U/K), and feels
 
     F_I = −2 V G − (V/K) U                                                           (2)
 
-twice the displaced-volume force (a 3D sphere: 1.5×) plus a Darcy drag: the gas it displaces
-must flow through the pores. A coarse grid cannot resolve the dipole B/r (a 7.5 mm cell against
-R = 12.5 mm gives 1.1–1.2× for the first term), so (2) is used analytically: G is the gradient
-of the far field, taken from the cos θ and sin θ modes of p on two rings at 1.5 R and 2 R (their
-difference cancels the 1/r dipole of the intruder's own disturbance; walls and floor are no-flux,
-so the rings are reflected there), K and U from the medium in the annulus R < r < 2 R. The force
-(2) replaces the grid's own share for the intruder, and the difference is taken from the beads in
-the annulus (by volume), so momentum still balances exactly. Both terms are implicit in the
-intruder's velocity (the drag on the intruder–annulus pair through its reduced mass, the gradient
-through the pressure solve's response to the intruder's velocity, a 2×2 system), so a very light
-intruder is as stable as a heavy one.
+twice the displaced-volume force (a 3D sphere: 1.5 V G and V U/2K, ``gas.intruder_shape``) plus a
+Darcy drag: the gas it displaces must flow through the pores. A coarse grid cannot resolve the
+dipole B/r (a 7.5 mm cell against R = 12.5 mm gave 1.1–1.2× for the first term in the prototype),
+so (2) is applied analytically and the grid is kept free of the intruder's own disturbance: it sees
+the intruder's area as a *ghost* of the surrounding medium (the beads' share of the free area of the
+cells within 2 R) moving with the beads within 2 R. G is then the grid's gradient averaged over the
+intruder's area, K the medium's permeability there and U the intruder's velocity relative to those
+beads. The force (2) replaces the grid's share for the ghost, and the difference is spread over every
+bead in the grid by volume: the dipole's net force on any annulus around the intruder is zero (its
+reaction reaches the walls and floor), so taking it from the neighbours instead would kick them
+(measured: it stopped every heavy intruder); momentum balances exactly either way. The drag is
+implicit through the pair's reduced mass (intruder against the bed), with the step's push in the
+relative velocity, so a very light intruder moves with the medium at its terminal slip instead of
+being blown away: as stable at ρi/ρm = 0.001 as at 1e4. The push G does not depend on the
+intruder's own velocity (the ghost moves with the beads), so it needs no implicit treatment.
 
-Assumptions: linearised pressure, gas inertia neglected, isothermal; the 2D solid fraction maps
-linearly to the 3D one; beads above the grid feel no gas; no gas drag on grains falling through
-open air above the bed beyond what ``MAX_POROSITY`` allows.
+Assumptions: gas inertia neglected, isothermal, the Picard-lagged full-pressure form; the 2D solid
+fraction maps linearly to the 3D one; beads above the grid feel no gas; no gas drag on grains falling
+through open air above the bed beyond what ``MAX_POROSITY`` allows; the beads' velocities enter the
+solve one step late (against a perfect seal a held bed creeps by about dt·g_eff per step).
 """
 
 from __future__ import annotations
