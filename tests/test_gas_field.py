@@ -244,3 +244,13 @@ def test_stable_at_extreme_density_ratios_time_steps_and_grains(ratio, dt, grain
 def test_field_runs_in_the_lab_frame_too():
     summary = Experiment(load_scene("smoke", {"gas.model": "field", "solver.frame": "lab", "duration_s": 1.0})).run()
     assert summary["status"] == "ok" and summary["gas_grid"]
+
+
+def test_a_non_finite_bead_cannot_send_the_update_out_of_its_arrays():
+    # the compiled update does not check bounds: a NaN or infinite position must clip, not index memory
+    spacing = 0.0015
+    field, state = _field(_square_packing(WIDTH, 0.09, spacing), spacing)
+    state[0, :2] = np.nan
+    state[1, :2] = (np.inf, -np.inf)
+    field.apply(state, 0.0, 0.0, 1.0)
+    assert field.p.shape == (field.ny, field.nx)

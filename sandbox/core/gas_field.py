@@ -109,8 +109,9 @@ def carman_kozeny(grain_diameter_m: float, porosity: float) -> float:
 # ----------------------------------------------------------------------------------- kernels
 @njit(cache=True, inline="always")
 def _split(f, n):
-    """Lower node, weight of the upper node, both clipped to a grid of n nodes."""
-    if f <= 0.0:
+    """Lower node, weight of the upper node, both clipped to a grid of n nodes (NaN clips to the first:
+    no index is ever out of range, whatever the bodies' state; the guards report a non-finite state)."""
+    if not f > 0.0:
         return 0, 0.0
     if f >= n - 1:
         return n - 2 if n > 1 else 0, 1.0 if n > 1 else 0.0
