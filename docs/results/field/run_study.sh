@@ -44,3 +44,9 @@ sandbox sweep $SCENE --ratios 0.2 --seeds 4 --quiet --out docs/results/field/shi
   python3 docs/results/field/convection.py reverse_buoyancy_heavy --set intruder.start_depth=0.5 --set gas.permeability_m2=1.07e-10
   python3 docs/results/field/convection.py reverse_buoyancy_heavy_vacuum --set intruder.density_ratio=1 --set intruder.start_depth=0.5
 } > docs/results/field/convection.txt
+# 9. the drive's frequency at the same Γ = 4.7 (the model's v does not depend on it): 6, 8, 9.5 Hz
+sandbox sweep $SCENE --ratios 0.2,0.5,0.8,2,3,5 --seeds 2 --vary shaking.frequency_hz=6,8,9.5 "${COMMON[@]}" \
+    --out docs/results/field/frequency
+# 10. at 6 Hz, a gentler drive (Γ = 3.5 and 4): both halves, slower
+sandbox sweep $SCENE --ratios 0.2,0.5,0.8,2,3,5 --seeds 2 --set shaking.frequency_hz=6 --vary shaking.gamma=3.5,4 \
+    "${COMMON[@]}" --out docs/results/field/frequency6_gamma
