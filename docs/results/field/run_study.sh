@@ -50,3 +50,6 @@ sandbox sweep $SCENE --ratios 0.2,0.5,0.8,2,3,5 --seeds 2 --vary shaking.frequen
 # 10. at 6 Hz, a gentler drive (Γ = 3.5 and 4): both halves, slower
 sandbox sweep $SCENE --ratios 0.2,0.5,0.8,2,3,5 --seeds 2 --set shaking.frequency_hz=6 --vary shaking.gamma=3.5,4 \
     "${COMMON[@]}" --out docs/results/field/frequency6_gamma
+# 11. the best found: 6 Hz, Γ = 3.5, the sphere's gas force (the paper's intruders are spheres)
+sandbox sweep $SCENE --ratios 0.2,0.5,0.8,1.5,2,3,5 --seeds 4 --set shaking.frequency_hz=6 --set shaking.gamma=3.5 \
+    --set gas.intruder_shape=sphere "${COMMON[@]}" --out docs/results/field/frequency6_sphere
