@@ -98,7 +98,7 @@ INTRUDER_POINTS = 128
 # equation (2) by the intruder's shape: (displaced-volume factor, Darcy-drag factor). A disc (2D) feels
 # 2 V(−G) − (V/K) U; a sphere (3D potential flow, p = (G r + B/r²) cos θ) feels 1.5 V(−G) − (V/2K) U.
 INTRUDER_SHAPES = {"disc": (2.0, 1.0), "sphere": (1.5, 0.5)}
-ANNULUS_RADIUS = 2.0  # beads within this many intruder radii of its centre share its correction
+ANNULUS_RADIUS = 2.0  # the medium around the intruder: beads and cells within this many radii of its centre
 
 
 def carman_kozeny(grain_diameter_m: float, porosity: float) -> float:

@@ -498,8 +498,6 @@ def measure(scene: Scene | str | Path, *, precision: float = 0.1, workers: int |
     parallel = 1 if dask is not None else int(workers or os.cpu_count() or 1)
     budget.check_many([(budget.run_work(scene), max_seeds)], parallel, allow_long, count_field="max_seeds",
                       count_value=max_seeds)
-    known: dict[int, SeedResult] = {}
-    results = None
     with contextlib.ExitStack() as stack:
         if out is not None:
             out = Path(out)
@@ -508,14 +506,17 @@ def measure(scene: Scene | str | Path, *, precision: float = 0.1, workers: int |
                                  value=str(out), detail="exists and is not a directory")
             stack.enter_context(output_dir(out))  # an unwritable out is one line; a failed start leaves no folder
             stack.callback(SweepLock(out).acquire().release)  # one measurement or sweep per folder at a time
-        return _measure_into(scene, out, results, known, task_of, precision, max_seeds, still_below, prediction,
-                             workers, dask, progress)
+        return _measure_into(scene, out, task_of, precision, max_seeds, still_below, prediction, workers, dask,
+                             progress)
 
 
-def _measure_into(scene, out, results, known, task_of, precision, max_seeds, still_below, prediction, workers,
-                  dask, progress) -> Measurement:
+def _measure_into(scene, out, task_of, precision, max_seeds, still_below, prediction, workers, dask,
+                  progress) -> Measurement:
+    """:func:`measure` once its work is checked and ``out`` (if any) is made and locked."""
     from .sweep import ResultsFile, _dask_client, _record, _recorded_summary, _summary_of, run_task
 
+    known: dict[int, SeedResult] = {}
+    results = None
     if out is not None:
         results = ResultsFile(out / "results.csv")
         recorded = {row["task_id"]: row for row in results.load()}

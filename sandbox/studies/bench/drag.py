@@ -109,7 +109,7 @@ def summarise(rows: list[dict], gamma: float, frequency_hz: float) -> list[dict]
 
     tau = active_time(gamma, frequency_hz)
     table = []
-    configs = sorted({r["config"] for r in rows}, key=[r["config"] for r in rows].index)
+    configs = list(dict.fromkeys(r["config"] for r in rows))  # in the order they ran
     for config in configs:
         mine = [r for r in rows if r["config"] == config]
 
