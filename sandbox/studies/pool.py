@@ -64,6 +64,7 @@ def local_pool(workers: int):
 def kill(pool: ProcessPoolExecutor) -> None:
     """Kill the pool's workers now and drop its queued tasks."""
     processes = list((getattr(pool, "_processes", None) or {}).values())
+    manager = getattr(pool, "_executor_manager_thread", None)  # shutdown(wait=False) forgets it
     for process in processes:
         with contextlib.suppress(Exception):
             process.kill()
@@ -72,3 +73,13 @@ def kill(pool: ProcessPoolExecutor) -> None:
     for process in processes:
         with contextlib.suppress(Exception):
             process.join(timeout=5)
+    # Let the pool's manager thread finish closing its wake-up pipe now: left running, it races the
+    # interpreter's exit hook, which writes to that pipe and prints "Bad file descriptor" with a
+    # traceback after the command's own one-line message (Python 3.11's concurrent.futures).
+    if manager is not None:
+        with contextlib.suppress(Exception):
+            manager.join(timeout=5)
+        with contextlib.suppress(Exception):
+            from concurrent.futures import process as futures_process
+
+            futures_process._threads_wakeups.pop(manager, None)
