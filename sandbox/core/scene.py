@@ -114,6 +114,12 @@ class Box:
     wall_thickness_m: float = param(0.02, POSITIVE, "wall thickness: 8 bead radii, so a disc crushed into a wall at Γ = 20 is pushed back, not through")
     friction: float = param(0.5, NONNEGATIVE, "Coulomb friction of the walls")
     elasticity: float = param(0.5, COEFFICIENT, "restitution of the walls")
+    front_back_friction: float = param(0.0, Check("float", ge=0, le=2),
+                                       "μ_w·K of the real cell's front and back walls (their friction coefficient "
+                                       "times Janssen's pressure ratio); 0: a pure 2D bed. See How the simulation is set up")
+    cell_thickness_m: float = param(0.027, POSITIVE,
+                                    "the real cell's thickness between those walls (the paper's 2.7 cm); "
+                                    "with front_back_friction, sets the friction's strength (screening length D/(2μ_w·K))")
 
 
 @dataclass(frozen=True)
@@ -294,7 +300,11 @@ class Scene:
     @property
     def content_hash(self) -> str:
         """SHA-256 (first 16 hex digits) of the resolved fields: equal hashes, equal physics."""
-        blob = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"))
+        fields = self.to_dict()
+        if not fields["box"]["front_back_friction"]:  # off, the cell's thickness changes nothing: hashes of
+            for key in ("front_back_friction", "cell_thickness_m"):  # results made before these fields stay valid
+                del fields["box"][key]
+        blob = json.dumps(fields, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
     def drive(self) -> _drive.Drive:

@@ -153,6 +153,7 @@ class World:
         self.bulk_density_kg_m3 = float("nan")
         self.settle_max_speed_m_s = float("nan")
         self.gas = NoGas()  # the bed's bulk density picks the gas model's rates: set after settling
+        self.wall_friction = None  # the front/back walls' friction (box.front_back_friction): set after settling
         self._velocity_probe = SolidVelocityProbe(
             self.space, np.append(self._bead_rows, self._intruder_row),
             np.append(self.bead_radii, self.scene.intruder.radius_m), self._batch_rows)
@@ -268,6 +269,7 @@ class World:
         self.packing_fraction = bead_area / bed_area
         self.bulk_density_kg_m3 = self.scene.beads.density_kg_m3 * self.packing_fraction
         self.gas = self._make_gas()
+        self.wall_friction = self._make_wall_friction()
         self.set_density_ratio(self.scene.intruder.density_ratio)
         self.step_count = 0
 
@@ -283,6 +285,20 @@ class World:
                         bead_density_kg_m3=self.scene.beads.density_kg_m3, packing_fraction=self.packing_fraction,
                         intruder_radius_m=self.scene.intruder.radius_m, dt_s=self.physics_dt,
                         bead_rows=self._bead_rows, intruder_row=self._intruder_row, batch_rows=self._batch_rows)
+
+    def _make_wall_friction(self):
+        """The front/back walls' friction, or None for a pure 2D bed (it acts from the first shaking step:
+        the bed settles without it, so a scene with and without it starts from the same packing)."""
+        box = self.scene.box
+        if not box.front_back_friction:
+            return None
+        from .wall_friction import WallFriction
+
+        rows = np.append(self._bead_rows, self._intruder_row)
+        radii = np.append(self.bead_radii, self.scene.intruder.radius_m)
+        masses = np.array([body.mass for body in self.beads] + [self.intruder.mass])
+        return WallFriction(self.space, mu_k=box.front_back_friction, cell_thickness_m=box.cell_thickness_m, rows=rows,
+                            radii=radii, masses=masses, batch_rows=self._batch_rows, intruder_row=self._intruder_row)
 
     def set_density_ratio(self, density_ratio: float) -> None:
         """Give the intruder density ``density_ratio · ρm`` (allowed at any time, e.g. live in the viewer)."""
@@ -329,7 +345,7 @@ class World:
         count = steps * self.substeps
         if self.gas.name == "field":
             done = self._physics_steps_with_field(first, count)
-        elif self.gas.name != "none":
+        elif self.gas.name != "none" or self.wall_friction is not None:
             done = self._physics_steps_with_gas(first, count)
         else:
             done = self._physics_steps(first, count)
@@ -377,8 +393,10 @@ class World:
         return count
 
     def _physics_steps_with_gas(self, first: int, count: int) -> int:
-        """As :meth:`_physics_steps`, plus the gas: the bed's acceleration rides on gravity, the intruder gets its correction."""
+        """As :meth:`_physics_steps`, plus the gas (the bed's acceleration rides on gravity, the intruder gets its
+        correction) and the front/back walls' friction (vacuum with friction comes here too)."""
         space, dt, gas, intruder = self.space, self.physics_dt, self.gas, self.intruder
+        friction = self.wall_friction
         apparent_gravity = self.drive.apparent_gravity_at
         displacement = self.drive.displacement_at
         probe = self._velocity_probe.mean_vertical_velocity if gas.needs_state else None
@@ -401,7 +419,14 @@ class World:
                 return n - first
             bed_acceleration = gas.bed_acceleration(g_eff, relative)
             space.gravity = (0.0, (-self.gravity if lab else g_eff) + bed_acceleration)
-            intruder.force = (0.0, factor * bed_acceleration)
+            if friction is None:
+                intruder.force = (0.0, factor * bed_acceleration)
+            else:
+                force = friction.force
+                force[:] = 0.0
+                force[self._intruder_row, 1] = factor * bed_acceleration
+                friction.add(space, self._read_bodies(), box_velocity, intruder.mass, dt, force)
+                friction.push_own(space)
             space.step(dt)
             if outside(y_next):
                 return n - first + 1
@@ -410,6 +435,7 @@ class World:
     def _physics_steps_with_field(self, first: int, count: int) -> int:
         """As :meth:`_physics_steps`, with the resolved gas field setting every body's force each step."""
         space, dt, gas, intruder = self.space, self.physics_dt, self.gas, self.intruder
+        friction = self.wall_friction
         lab = self.frame == "lab"
         apparent_gravity = self.drive.apparent_gravity_at
         displacement = self.drive.displacement_at
@@ -424,7 +450,10 @@ class World:
                 box.velocity = (0.0, box_velocity)
             else:
                 space.gravity = (0.0, apparent_gravity((n + 0.5) * dt))
-            gas.apply(self._read_bodies(), y_now, box_velocity, intruder.mass)
+            state = self._read_bodies()
+            gas.apply(state, y_now, box_velocity, intruder.mass)
+            if friction is not None:
+                friction.add(space, state, box_velocity, intruder.mass, dt, gas.force)
             gas.push(space)
             space.step(dt)
             if self._outside(y_next):

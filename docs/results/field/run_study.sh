@@ -53,3 +53,7 @@ sandbox sweep $SCENE --ratios 0.2,0.5,0.8,2,3,5 --seeds 2 --set shaking.frequenc
 # 11. the best found: 6 Hz, Γ = 3.5, the sphere's gas force (the paper's intruders are spheres)
 sandbox sweep $SCENE --ratios 0.2,0.5,0.8,1.5,2,3,5 --seeds 4 --set shaking.frequency_hz=6 --set shaking.gamma=3.5 \
     --set gas.intruder_shape=sphere "${COMMON[@]}" --out docs/results/field/frequency6_sphere
+# 12. the front and back walls of the paper's 2.7 cm cell: their friction (μ_w·K = 0.2 and 0.5, screening
+#     lengths 6.75 and 2.7 cm), which a pure 2D bed lacks, at the paper's drive (11.7 Hz, Γ = 4.7)
+sandbox sweep $SCENE --ratios $RATIOS --seeds 4 --vary box.front_back_friction=0.2,0.5 "${COMMON[@]}" \
+    --out docs/results/field/front_back_friction

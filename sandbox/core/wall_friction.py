@@ -1,0 +1,104 @@
+"""Friction with the front and back walls of the quasi-2D cell the disc layer stands for.
+
+The paper's bed is 2.7 cm thick between two Plexiglas walls; the sandbox's bed is one layer of discs.
+In the real cell the grains press on those walls (Janssen: a pressure K times the in-plane one) and
+rub on them with a friction coefficient μ_w; that friction carries part of a deep bed's weight and
+damps the bed's convection, and a pure 2D bed has none of it. This module puts it back.
+
+Each body (bead or intruder) of diameter d feels, against its velocity relative to the box,
+
+    F = −c · N · v̂_rel,    c = μ_w K · d / (2 D),    |F| ≤ m |v_rel| / dt,
+
+where N is the sum of the magnitudes of its in-plane contact forces in the previous physics step
+(pymunk's arbiter impulses over dt) and D is ``box.cell_thickness_m``. Why c: a body of diameter d
+in a packing whose in-plane stress is σ carries contact forces summing to about σ·π·d/φ (per unit
+depth), while the walls of a slab of thickness D over its share of the area, π d²/(4φ), take
+2 μ_w K (σ/D) of it; the ratio is μ_w K d/(2D). In a column at rest this gives Janssen's screening
+length λ = D/(2 μ_w K): 6.75 cm for the paper's cell at μ_w K = 0.2. The bound keeps the friction
+kinetic and stops it reversing a body's slide within one step (there is no static friction: a body
+at rest relative to the box feels none). A body with no contacts (a bed in flight) feels none either.
+
+``box.front_back_friction`` is the product μ_w K (0, the default, is a pure 2D bed and costs nothing).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pymunk
+import pymunk.batch
+from numba import njit
+
+_ARBITER_FIELDS = (pymunk.batch.ArbiterFields.BODY_A_ID | pymunk.batch.ArbiterFields.BODY_B_ID
+                   | pymunk.batch.ArbiterFields.TOTAL_IMPULSE)
+
+
+@njit(cache=True)
+def add_wall_friction(body_a, body_b, impulses, sorted_ids, sorted_rows, coefficient, mass, state, box_vy, dt,
+                      load, force):
+    """Add the front/back wall friction of every row to ``force`` (rows, 2); ``load`` is scratch.
+
+    ``body_a``/``body_b``/``impulses``: each contact's bodies and total impulse in the last step;
+    ``sorted_ids``/``sorted_rows``: the batch rows' body ids, sorted, and the row of each;
+    ``state``: rows of x, y, vx, vy; ``box_vy``: the walls' velocity (lab frame; 0 in the box's).
+    """
+    n_ids = sorted_ids.shape[0]
+    load[:] = 0.0
+    for k in range(body_a.shape[0]):
+        f = math.hypot(impulses[k, 0], impulses[k, 1]) / dt
+        for body in (body_a[k], body_b[k]):
+            j = np.searchsorted(sorted_ids, body)
+            if j < n_ids and sorted_ids[j] == body:  # the static walls are not rows: skipped
+                load[sorted_rows[j]] += f
+    for r in range(state.shape[0]):
+        c = coefficient[r]
+        if c == 0.0 or load[r] == 0.0:
+            continue
+        vx = state[r, 2]
+        vy = state[r, 3] - box_vy
+        speed = math.hypot(vx, vy)
+        if not speed > 0.0:  # at rest, or non-finite (the guards report that)
+            continue
+        magnitude = min(c * load[r], mass[r] * speed / dt)
+        force[r, 0] -= magnitude * vx / speed
+        force[r, 1] -= magnitude * vy / speed
+
+
+class WallFriction:
+    """The front/back wall friction of one world: :meth:`add` puts it into a force array per step."""
+
+    def __init__(self, space: pymunk.Space, *, mu_k: float, cell_thickness_m: float, rows: np.ndarray,
+                 radii: np.ndarray, masses: np.ndarray, batch_rows: int, intruder_row: int):
+        buf = pymunk.batch.Buffer()
+        pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.BODY_ID, buf)
+        ids = np.frombuffer(buf.int_buf(), dtype=np.uintp).copy()
+        order = np.argsort(ids)
+        self.sorted_ids = np.ascontiguousarray(ids[order])
+        self.sorted_rows = np.ascontiguousarray(order.astype(np.int64))
+        self.coefficient = np.zeros(batch_rows)
+        self.coefficient[rows] = mu_k * (2.0 * np.asarray(radii)) / (2.0 * cell_thickness_m)
+        self.mass = np.zeros(batch_rows)
+        self.mass[rows] = masses
+        self.intruder_row = intruder_row
+        self.load = np.zeros(batch_rows)
+        self.force = np.zeros((batch_rows, 2))  # for gas models that set no forces of their own
+        self._buffer = pymunk.batch.Buffer()
+        self._buffer.set_float_buf(self.force.reshape(-1))
+        self._contacts = pymunk.batch.Buffer()
+
+    def add(self, space: pymunk.Space, state: np.ndarray, box_vy: float, intruder_mass: float, dt: float,
+            force: np.ndarray) -> None:
+        """Add the friction to ``force`` (rows, 2) from the last step's contacts and ``state`` (rows, 4)."""
+        self.mass[self.intruder_row] = intruder_mass  # its density may change at any time (the viewer)
+        contacts = self._contacts
+        contacts.clear()
+        pymunk.batch.get_space_arbiters(space, _ARBITER_FIELDS, contacts)
+        bodies = np.frombuffer(contacts.int_buf(), dtype=np.uintp).reshape(-1, 2)
+        impulses = np.frombuffer(contacts.float_buf(), dtype=np.float64).reshape(-1, 2)
+        add_wall_friction(bodies[:, 0], bodies[:, 1], impulses, self.sorted_ids, self.sorted_rows, self.coefficient,
+                          self.mass, state, box_vy, dt, self.load, force)
+
+    def push_own(self, space: pymunk.Space) -> None:
+        """Set :attr:`force` on the space's bodies (when no gas field sets the forces)."""
+        pymunk.batch.set_space_bodies(space, pymunk.batch.BodyFields.FORCE, self._buffer)

@@ -1,0 +1,92 @@
+"""The front/back walls' friction (box.front_back_friction): exact against a slide, and where it must vanish."""
+
+import math
+
+import numpy as np
+import pymunk
+import pytest
+
+from sandbox.core.scene import load_scene
+from sandbox.core.wall_friction import WallFriction, add_wall_friction
+from sandbox.core.world import World
+
+G = 9.81
+
+
+def test_kernel_force_is_coefficient_times_contact_load_against_the_slide_and_never_reverses_it():
+    ids = np.array([11, 22, 33], dtype=np.uintp)  # rows 0, 1, 2; id 99 is a static wall (not a row)
+    order = np.argsort(ids)
+    body_a = np.array([11, 11, 22], dtype=np.uintp)
+    body_b = np.array([22, 99, 99], dtype=np.uintp)
+    impulses = np.array([[3e-4, 4e-4], [0.0, 1e-3], [6e-4, 8e-4]])  # |J| = 5e-4, 1e-3, 1e-3
+    dt = 1e-3
+    coefficient = np.array([0.1, 0.1, 0.1])
+    mass = np.array([1.0, 1e-4, 1.0])
+    state = np.array([[0, 0, 0.3, -0.4], [0, 0, 1.0, 0.0], [0, 0, 1.0, 0.0]])  # row 2 has no contacts
+    force = np.zeros((3, 2))
+    load = np.zeros(3)
+    add_wall_friction(body_a, body_b, impulses, ids[order], order.astype(np.int64), coefficient, mass, state, 0.0,
+                      dt, load, force)
+    assert load == pytest.approx([1.5, 1.5, 0.0])  # N: both of row 0's contacts, both of row 1's
+    assert force[0] == pytest.approx([-0.15 * 0.6, 0.15 * 0.8])  # c N against v̂ = (0.6, -0.8)
+    assert force[1] == pytest.approx([-1e-4 * 1.0 / dt, 0.0])  # capped at m |v| / dt: stops, never reverses
+    assert force[2] == pytest.approx([0.0, 0.0])  # no contacts (in flight): no friction
+    moving_box = np.zeros((3, 2))
+    state_with_box = state.copy()
+    state_with_box[:, 3] += 2.0  # the same slide seen in the lab while the walls move up at 2 m/s
+    add_wall_friction(body_a, body_b, impulses, ids[order], order.astype(np.int64), coefficient, mass,
+                      state_with_box, 2.0, dt, load, moving_box)
+    assert moving_box == pytest.approx(force)
+
+
+def test_a_disc_sliding_on_the_floor_decelerates_at_c_g():
+    # one disc (d = 25 mm) on a frictionless floor, launched at 0.1 m/s: the floor carries m g, so the walls
+    # of a D = 27 mm cell with μ_w K = 0.5 brake it at c g, c = μ_w K d / (2 D), until it stops (no reversal)
+    space = pymunk.Space()
+    space.gravity = (0.0, -G)
+    floor = pymunk.Segment(space.static_body, (-1.0, 0.0), (1.0, 0.0), 0.0)
+    floor.friction = 0.0
+    radius, mass, v0, dt = 0.0125, 0.05, 0.1, 1e-4
+    body = pymunk.Body(mass, pymunk.moment_for_circle(mass, 0, radius))
+    body.position = (0.0, radius)
+    disc = pymunk.Circle(body, radius)
+    disc.friction = 0.0
+    space.add(floor, body, disc)
+    for _ in range(100):  # rest on the floor first, so the contact carries its weight
+        space.step(dt)
+    body.velocity = (v0, 0.0)
+    friction = WallFriction(space, mu_k=0.5, cell_thickness_m=0.027, rows=np.array([0]), radii=np.array([radius]),
+                            masses=np.array([mass]), batch_rows=1, intruder_row=0)
+    c = 0.5 * 2 * radius / (2 * 0.027)
+    state = np.zeros((1, 4))
+    speeds = []
+    for _ in range(int(0.06 / dt)):
+        state[0] = (*body.position, *body.velocity)
+        friction.force[:] = 0.0
+        friction.add(space, state, 0.0, mass, dt, friction.force)
+        friction.push_own(space)
+        space.step(dt)
+        speeds.append(body.velocity.x)
+    t_half = 0.5 * v0 / (c * G)
+    assert speeds[int(t_half / dt)] == pytest.approx(0.5 * v0, rel=0.03)
+    assert abs(speeds[-1]) < 1e-6  # stopped at v0/(c g) = 44 ms and stays stopped
+
+
+def test_in_a_shaken_bed_the_friction_works_against_the_beads_motion_and_is_off_by_default():
+    scene = load_scene("smoke", {"box.front_back_friction": 0.5})
+    world = World(scene)
+    assert World(load_scene("smoke")).wall_friction is None
+    assert scene.content_hash != load_scene("smoke").content_hash
+    assert load_scene("smoke", {"box.cell_thickness_m": 0.01}).content_hash == load_scene("smoke").content_hash
+    dissipated, active = 0.0, 0
+    for _ in range(60):  # one drive cycle, through the bed's flight and landing
+        world.step(1)
+        state = world._read_bodies()
+        force = np.zeros((world._batch_rows, 2))
+        world.wall_friction.add(world.space, state, 0.0, world.intruder.mass, world.physics_dt, force)
+        power = float(np.sum(force * state[:, 2:4]))
+        assert power <= 1e-12
+        dissipated -= power
+        active += np.any(force != 0.0)
+    assert dissipated > 0 and active > 10
+    assert math.isfinite(dissipated)
