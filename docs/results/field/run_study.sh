@@ -57,3 +57,6 @@ sandbox sweep $SCENE --ratios 0.2,0.5,0.8,1.5,2,3,5 --seeds 4 --set shaking.freq
 #     lengths 6.75 and 2.7 cm), which a pure 2D bed lacks, at the paper's drive (11.7 Hz, Γ = 4.7)
 sandbox sweep $SCENE --ratios $RATIOS --seeds 4 --vary box.front_back_friction=0.2,0.5 "${COMMON[@]}" \
     --out docs/results/field/front_back_friction
+# 13. the same walls with the sphere's gas force (the paper's intruders are spheres)
+sandbox sweep $SCENE --ratios $RATIOS --seeds 4 --set gas.intruder_shape=sphere --vary box.front_back_friction=0.35,0.5 \
+    "${COMMON[@]}" --out docs/results/field/front_back_friction_sphere

@@ -58,6 +58,7 @@ def models(quick: bool) -> dict[str, dict]:
               "field": field}
     if not quick:
         chosen["field, 1.5 bead-diameter cells"] = {**field, "gas.cell_bead_diameters": 1.5}
+        chosen["field + front/back walls (μ_w·K = 0.5)"] = {**field, "box.front_back_friction": 0.5}
     return chosen
 
 
