@@ -1,6 +1,9 @@
 """The front/back walls' friction (box.front_back_friction): exact against a slide, and where it must vanish."""
 
+import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pymunk
@@ -24,10 +27,10 @@ def test_kernel_force_is_coefficient_times_contact_load_against_the_slide_and_ne
     mass = np.array([1.0, 1e-4, 1.0])
     state = np.array([[0, 0, 0.3, -0.4], [0, 0, 1.0, 0.0], [0, 0, 1.0, 0.0]])  # row 2 has no contacts
     force = np.zeros((3, 2))
-    load = np.zeros(3)
+    load = np.zeros(3, dtype=np.int64)
     add_wall_friction(body_a, body_b, impulses, ids[order], order.astype(np.int64), coefficient, mass, state, 0.0,
                       dt, load, force)
-    assert load == pytest.approx([1.5, 1.5, 0.0])  # N: both of row 0's contacts, both of row 1's
+    assert load / 2.0**40 == pytest.approx([1.5, 1.5, 0.0])  # N: both of row 0's contacts, both of row 1's
     assert force[0] == pytest.approx([-0.15 * 0.6, 0.15 * 0.8])  # c N against v̂ = (0.6, -0.8)
     assert force[1] == pytest.approx([-1e-4 * 1.0 / dt, 0.0])  # capped at m |v| / dt: stops, never reverses
     assert force[2] == pytest.approx([0.0, 0.0])  # no contacts (in flight): no friction
@@ -90,3 +93,13 @@ def test_in_a_shaken_bed_the_friction_works_against_the_beads_motion_and_is_off_
         active += np.any(force != 0.0)
     assert dissipated > 0 and active > 10
     assert math.isfinite(dissipated)
+
+
+def test_a_run_with_the_walls_is_the_same_in_every_process():
+    # pymunk lists contacts in an order that changes with the process's memory layout; the loads are summed
+    # in fixed point so the run (its trajectory's hash) does not
+    command = [sys.executable, "-m", "sandbox", "run", "smoke", "--set", "gas.model=field", "--set",
+               "box.front_back_friction=0.5", "--set", "duration_s=0.5", "--json"]
+    hashes = {json.loads(subprocess.run(command, capture_output=True, text=True, check=True).stdout)["trajectory_sha256"]
+              for _ in range(2)}
+    assert len(hashes) == 1

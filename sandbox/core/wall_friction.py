@@ -32,6 +32,7 @@ from numba import njit
 
 _ARBITER_FIELDS = (pymunk.batch.ArbiterFields.BODY_A_ID | pymunk.batch.ArbiterFields.BODY_B_ID
                    | pymunk.batch.ArbiterFields.TOTAL_IMPULSE)
+_FIXED = 2.0**40  # contact forces summed in units of 2^-40 N (1e-12 N; up to 8e6 N): exact, so order-free
 
 
 @njit(cache=True)
@@ -41,26 +42,29 @@ def add_wall_friction(body_a, body_b, impulses, sorted_ids, sorted_rows, coeffic
 
     ``body_a``/``body_b``/``impulses``: each contact's bodies and total impulse in the last step;
     ``sorted_ids``/``sorted_rows``: the batch rows' body ids, sorted, and the row of each;
-    ``state``: rows of x, y, vx, vy; ``box_vy``: the walls' velocity (lab frame; 0 in the box's).
+    ``state``: rows of x, y, vx, vy; ``box_vy``: the walls' velocity (lab frame; 0 in the box's);
+    ``load``: int64 scratch (rows), left holding each row's contact load in units of 2^-40 N.
     """
     n_ids = sorted_ids.shape[0]
-    load[:] = 0.0
+    load[:] = 0
     for k in range(body_a.shape[0]):
-        f = math.hypot(impulses[k, 0], impulses[k, 1]) / dt
+        # pymunk lists the contacts in an order that changes from process to process (a hash of addresses):
+        # summed in fixed point, the load is the same whatever the order, and so is the run
+        f = math.floor(math.hypot(impulses[k, 0], impulses[k, 1]) / dt * _FIXED + 0.5)
         for body in (body_a[k], body_b[k]):
             j = np.searchsorted(sorted_ids, body)
             if j < n_ids and sorted_ids[j] == body:  # the static walls are not rows: skipped
-                load[sorted_rows[j]] += f
+                load[sorted_rows[j]] += np.int64(f)
     for r in range(state.shape[0]):
         c = coefficient[r]
-        if c == 0.0 or load[r] == 0.0:
+        if c == 0.0 or load[r] == 0:
             continue
         vx = state[r, 2]
         vy = state[r, 3] - box_vy
         speed = math.hypot(vx, vy)
         if not speed > 0.0:  # at rest, or non-finite (the guards report that)
             continue
-        magnitude = min(c * load[r], mass[r] * speed / dt)
+        magnitude = min(c * (load[r] / _FIXED), mass[r] * speed / dt)
         force[r, 0] -= magnitude * vx / speed
         force[r, 1] -= magnitude * vy / speed
 
@@ -81,7 +85,7 @@ class WallFriction:
         self.mass = np.zeros(batch_rows)
         self.mass[rows] = masses
         self.intruder_row = intruder_row
-        self.load = np.zeros(batch_rows)
+        self.load = np.zeros(batch_rows, dtype=np.int64)
         self.force = np.zeros((batch_rows, 2))  # for gas models that set no forces of their own
         self._buffer = pymunk.batch.Buffer()
         self._buffer.set_float_buf(self.force.reshape(-1))
