@@ -75,8 +75,9 @@ def test_a_disc_sliding_on_the_floor_decelerates_at_c_g():
     assert abs(speeds[-1]) < 1e-6  # stopped at v0/(c g) = 44 ms and stays stopped
 
 
-def test_in_a_shaken_bed_the_friction_works_against_the_beads_motion_and_is_off_by_default():
-    scene = load_scene("smoke", {"box.front_back_friction": 0.5})
+@pytest.mark.parametrize("gas", ["none", "darcy"])
+def test_in_a_shaken_bed_the_friction_works_against_the_beads_motion_and_is_off_by_default(gas):
+    scene = load_scene("smoke", {"box.front_back_friction": 0.5, "gas.model": gas})
     world = World(scene)
     assert World(load_scene("smoke")).wall_friction is None
     assert scene.content_hash != load_scene("smoke").content_hash
