@@ -60,3 +60,13 @@ sandbox sweep $SCENE --ratios $RATIOS --seeds 4 --vary box.front_back_friction=0
 # 13. the same walls with the sphere's gas force (the paper's intruders are spheres)
 sandbox sweep $SCENE --ratios $RATIOS --seeds 4 --set gas.intruder_shape=sphere --vary box.front_back_friction=0.35,0.5 \
     "${COMMON[@]}" --out docs/results/field/front_back_friction_sphere
+# 14. with those walls (μ_w·K = 0.5) and the sphere's gas force: Γ, vacuum, tapping and the radius again
+BEST=(--set gas.intruder_shape=sphere --set box.front_back_friction=0.5)
+sandbox sweep $SCENE --ratios 0.2,0.5,2,5 --seeds 2 --vary shaking.gamma=3,7,10 "${BEST[@]}" "${COMMON[@]}" \
+    --out docs/results/field/walls_gamma
+sandbox sweep ${SCENE}_vacuum --ratios 0.2,0.5,2,5 --seeds 2 --set box.front_back_friction=0.5 "${COMMON[@]}" \
+    --out docs/results/field/walls_vacuum
+sandbox sweep $SCENE --ratios 0.2,0.5,2,5 --seeds 2 --set shaking.waveform=tap --set shaking.frequency_hz=4 \
+    --set shaking.gamma=12 --set shaking.tap_duration_s=0.06 "${BEST[@]}" "${COMMON[@]}" --out docs/results/field/walls_tapping
+sandbox sweep $SCENE --ratios 0.2,5 --seeds 2 --vary intruder.radius_m=0.01,0.015 "${BEST[@]}" "${COMMON[@]}" \
+    --out docs/results/field/walls_radius
