@@ -54,6 +54,29 @@ def test_tracker_stops_once_the_intruder_sits_at_the_surface():
     assert direction(est) == "rise"
 
 
+def test_the_fit_is_the_first_transit_not_the_hovering_after_it():
+    # rises at 0.1 m/s to the surface margin, then bobs in and out of it (never 3 cycles in a row) for 20
+    # cycles: the velocity is the rise's, and the samples after the first arrival are out of the window
+    tracker = IntruderTracker(Tracker(margin_m=0.005, exit_cycles=3, min_samples=4), intruder_radius_m=0.01)
+    surface = 0.10
+    heights = [0.03, 0.04, 0.05, 0.06, 0.07, 0.088] + [0.08, 0.088] * 10
+    for k, y in enumerate(heights):
+        tracker.add(k, 0.1 * k, 0.05, y, surface, 0.0)
+    assert not tracker.done
+    assert tracker.in_window == [True] * 5 + [False] * 21
+    est = tracker.estimate()
+    assert est.samples == 5 and est.velocity_m_s == pytest.approx(0.1, rel=1e-9)
+
+
+def test_an_intruder_that_starts_outside_the_window_is_fitted_from_its_first_sample_inside():
+    tracker = IntruderTracker(Tracker(margin_m=0.005, exit_cycles=3, min_samples=4), intruder_radius_m=0.01)
+    heights = [0.012, 0.014, 0.02, 0.03, 0.04, 0.05, 0.06]  # bottom within the floor's margin at first
+    for k, y in enumerate(heights):
+        tracker.add(k, 0.1 * k, 0.05, y, 0.10, 0.0)
+    assert tracker.in_window == [False, False, True, True, True, True, True]
+    assert tracker.estimate().velocity_m_s == pytest.approx(0.1, rel=1e-9)
+
+
 def test_an_intruder_that_crosses_the_bed_in_a_few_cycles_has_a_direction_without_a_fit():
     # a strong drive: from the middle to the surface in three strobes, too few for a velocity
     tracker = IntruderTracker(Tracker(min_samples=6, exit_cycles=2, margin_m=0.005), intruder_radius_m=0.01)

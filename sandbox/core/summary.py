@@ -32,8 +32,8 @@ def _doc(text: str, **kwargs):
 class Trajectory:
     """The strobe samples of one run, one array entry per drive cycle, heights in the container frame (m).
 
-    ``in_window`` marks the samples the velocity fit uses (the intruder at least ``tracker.margin_m``
-    from floor and surface). :meth:`rows` gives the ``trajectory.csv`` rows in :attr:`COLUMNS` order.
+    ``in_window`` marks the samples the velocity fit uses (the intruder's first transit: at least
+    ``tracker.margin_m`` from floor and surface, up to the first sample that is not). :meth:`rows` gives the ``trajectory.csv`` rows in :attr:`COLUMNS` order.
     """
 
     cycle: np.ndarray
@@ -94,8 +94,9 @@ class RunSummary:
     waveform: str = _doc("`sine` or `tap`")
     frame: str = _doc("`container` or `lab` (see How the simulation is set up)")
     velocity_mm_s: float | None = _doc(
-        "least-squares slope of the intruder's height against time, over the strobe samples taken while it is "
-        "inside the bed (≥ `tracker.margin_m` from floor and surface); `null` when fewer than `tracker.min_samples`")
+        "least-squares slope of the intruder's height against time over its first transit: the strobe samples taken "
+        "while it is inside the bed (≥ `tracker.margin_m` from floor and surface), up to the first that is not (so "
+        "bobbing under the surface after arriving does not count); `null` when fewer than `tracker.min_samples`")
     velocity_se_mm_s: float | None = _doc(
         "its standard error; it propagates the autocovariance of the per-cycle increments (the intruder does a "
         "random walk on top of its drift, which plain least-squares errors understate many times)")
@@ -108,7 +109,7 @@ class RunSummary:
     transit_velocity_mm_s: float | None = _doc(
         "(last − first strobe height) / time between them: the whole run's mean, a rough figure for runs too short "
         "for a fit (a heavy intruder at Γ = 10 crosses the bed in half a second)")
-    samples_used: int = _doc("strobe samples inside the bed (those the fit uses)")
+    samples_used: int = _doc("strobe samples of the first transit inside the bed (those the fit uses)")
     samples: int = _doc("strobe samples in all (one per drive cycle)")
     model_velocity_mm_s: float = _doc("the paper's closed form F(ρi/ρm − 1) at the scene's Γ and `model.nu0_per_s`")
     model_integrated_velocity_mm_s: float = _doc(

@@ -2,8 +2,11 @@
 
 Once per drive cycle, at a fixed phase, the world reports the intruder's centre and the bed
 surface in the container frame. The velocity is the least-squares slope of height against
-time over the samples taken while the intruder is inside the bed (at least ``margin_m`` from
-floor and surface).
+time over the intruder's first transit: the samples taken while it is inside the bed (at least
+``margin_m`` from floor and surface), from the first such sample up to the first that is not.
+Once it has reached the surface (or the floor) the transit is over: a heavy intruder that arrives
+and then bobs under a loose top layer, in and out of the margin, until the run stops does not add
+that hovering to its rise.
 
 Its uncertainty must respect what the trajectory is: a drift plus a random walk (the intruder
 is kicked every cycle) plus short-lived jitter (the bed flies and lands). Ordinary least-squares
@@ -103,6 +106,8 @@ class IntruderTracker:
         self.in_window: list[bool] = []
         self._at_surface = 0
         self._at_floor = 0
+        self._entered = False  # a sample inside the bed has been taken
+        self._transit_over = False  # and a later one was not: the fit window is closed
         self.stop_reason: str | None = None
 
     def add(self, cycle: int, time_s: float, x_m: float, y_m: float, surface_m: float, base_m: float,
@@ -119,6 +124,11 @@ class IntruderTracker:
         top_gap = dense - margin - (y_m + self.radius)
         bottom_gap = y_m - self.radius - margin
         inside = top_gap >= 0 and bottom_gap >= 0
+        if inside:
+            self._entered = True
+        elif self._entered:
+            self._transit_over = True
+        inside = inside and not self._transit_over
         self.cycles.append(cycle)
         self.times.append(time_s)
         self.x.append(x_m)
@@ -145,7 +155,7 @@ class IntruderTracker:
         return self.stop_reason is not None
 
     def window_samples(self) -> tuple[np.ndarray, np.ndarray]:
-        """(times, heights) of the in-bed samples; heights above the floor or the bed's underside."""
+        """(times, heights) of the first transit's in-bed samples; heights above the floor or the bed's underside."""
         mask = np.asarray(self.in_window, dtype=bool)
         height = np.asarray(self.y)
         if self.settings.reference == "bed_base":
@@ -153,7 +163,7 @@ class IntruderTracker:
         return np.asarray(self.times)[mask], height[mask]
 
     def estimate(self) -> VelocityEstimate | None:
-        """The velocity from in-bed samples, or None with fewer than ``min_samples`` of them."""
+        """The velocity from the first transit's in-bed samples, or None with fewer than ``min_samples`` of them."""
         t, y = self.window_samples()
         if t.size < self.settings.min_samples:
             return None

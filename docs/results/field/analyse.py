@@ -3,11 +3,18 @@
     python docs/results/field/analyse.py [FOLDER ...]      (default: every sweep folder here)
 
 Per folder, group (the --vary value) and density ratio: runs, how many went down / up / neither
-(`direction`), the mean fitted velocity over seeds with its 95 % interval (fit.json), the model's, and
-for every run two figures read from its strobe trajectory: the *early* velocity (least squares over
-the first 2 s: the rise or fall before a heavy intruder stalls) and, for runs that did not end at the
+(`direction`), the mean fitted velocity over seeds with its 95 % interval, the model's, and for every
+run two more figures read from its strobe trajectory: the *early* velocity (least squares over the
+first 2 s: the rise or fall before a heavy intruder stalls) and, for runs that did not end at the
 floor or surface, the *stall* depth (median gap between the intruder's top and the bed's
 solid-fraction surface over the second half of the run).
+
+The fitted velocities are recomputed here from each stored trajectory with the sandbox's own fit
+(`sandbox.core.tracker.fit_velocity`) over the run's *first transit*: the in-bed samples up to the
+first that is not, as the tracker fits since the first-transit window (2026-12-14). Sweeps made before
+it fitted every in-bed sample, so a heavy intruder that reached the top and bobbed there, in and out
+of the margin, had that hovering in its fit (their results.csv and fit.json keep those figures; the
+trajectories are the same either way). The line is fitted over the runs, unweighted.
 """
 
 from __future__ import annotations
@@ -21,6 +28,9 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
+from sandbox.core.model import fit_line
+from sandbox.core.tracker import fit_velocity
+
 HERE = Path(__file__).resolve().parent
 EARLY_S = 2.0
 
@@ -29,7 +39,20 @@ def _trajectory(folder: Path, task_id: str) -> dict[str, np.ndarray]:
     with open(folder / "trajectories" / f"{task_id}.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
     return {key: np.array([float(r[key]) if r.get(key) not in (None, "") else math.nan for r in rows])
-            for key in ("time_s", "intruder_y_m", "dense_surface_y_m")}
+            for key in ("time_s", "intruder_y_m", "dense_surface_y_m", "in_window")}
+
+
+def first_transit_velocity(traj: dict[str, np.ndarray], min_samples: int = 6) -> float:
+    """mm/s over the in-bed samples from the first one to the first that is not (NaN with too few)."""
+    inside = traj["in_window"] == 1
+    if not inside.any():
+        return math.nan
+    first = int(np.argmax(inside))
+    out = np.nonzero(~inside[first:])[0]
+    end = first + int(out[0]) if out.size else inside.size
+    if end - first < min_samples:
+        return math.nan
+    return 1e3 * fit_velocity(traj["time_s"][first:end], traj["intruder_y_m"][first:end]).velocity_m_s
 
 
 def _mean_ci(values: list[float]) -> str:
@@ -47,19 +70,22 @@ def table(folder: Path, radius_m: float = 0.0125) -> str:
         rows = list(csv.DictReader(handle))
     fit = json.loads((folder / "fit.json").read_text())
     means = {(json.dumps(g["vary"], sort_keys=True), m["density_ratio"]): m for g in fit["groups"] for m in g["per_ratio"]}
+    runs: dict[str, list[tuple[float, float, float]]] = {}  # group -> (ratio, first-transit v, Γ) per run
     out = [f"**{folder.name}**", "",
-           "| group | ρi/ρm | runs | down/up/still | fitted v (mm/s) | model | early v, first 2 s | stall: top below the surface (mm) |",
+           "| group | ρi/ρm | runs | down/up/still | fitted v, first transit (mm/s) | model | early v, first 2 s | stall: top below the surface (mm) |",
            "|---|---|---|---|---|---|---|---|"]
     keys = sorted({(r["group"], float(r["density_ratio"])) for r in rows})
     for group, ratio in keys:
         mine = [r for r in rows if r["group"] == group and float(r["density_ratio"]) == ratio]
         directions = [r["direction"] for r in mine]
-        early, stall = [], []
+        early, stall, fitted = [], [], []
         for r in mine:
             try:
                 traj = _trajectory(folder, r["task_id"])
             except OSError:
                 continue
+            fitted.append(first_transit_velocity(traj))
+            runs.setdefault(group, []).append((ratio, fitted[-1], float(r["gamma"])))
             pick = traj["time_s"] <= traj["time_s"][0] + EARLY_S
             if pick.sum() >= 3:
                 early.append(1e3 * np.polyfit(traj["time_s"][pick], traj["intruder_y_m"][pick], 1)[0])
@@ -70,20 +96,24 @@ def table(folder: Path, radius_m: float = 0.0125) -> str:
                 if np.isfinite(gap).any():
                     stall.append(1e3 * float(np.nanmedian(gap)))
         m = means.get((group, ratio), {})
-        fitted = (f"{m['mean_velocity_mm_s']:+.2f} ± {m['ci95_mm_s']:.2f}"
-                  if m.get("mean_velocity_mm_s") is not None and m.get("ci95_mm_s") is not None else "—")
         model = f"{m['model_velocity_mm_s']:+.1f}" if m.get("model_velocity_mm_s") is not None else "—"
         label = ", ".join(f"{k.split('.')[-1]}={v}" for k, v in json.loads(group).items()) or "—"
         counts = f"{directions.count('sink')}/{directions.count('rise')}/{directions.count('still')}"
-        out.append(f"| {label} | {ratio:g} | {len(mine)} | {counts} | {fitted} | {model} | {_mean_ci(early)} | "
+        out.append(f"| {label} | {ratio:g} | {len(mine)} | {counts} | {_mean_ci(fitted)} | {model} | {_mean_ci(early)} | "
                    f"{_mean_ci(stall) if stall else '—'} |")
     out.append("")
-    for g in fit["groups"]:
-        if "slope_mm_s" in g:
-            label = ", ".join(f"{k}={v}" for k, v in g["vary"].items()) or "all runs"
-            out.append(f"- {label}: v = {g['slope_mm_s']:.3g}·ρi/ρm {g['intercept_mm_s']:+.3g} mm/s, R² = "
-                       f"{g['r2']:.2f}, slope/(−intercept) = {g['slope_over_minus_intercept']:.2f}, "
-                       f"F = {g['F_mm_s']:.3g} ± {g['F_se_mm_s']:.2g} mm/s")
+    for group, points in sorted(runs.items()):
+        x, v, gamma = (np.array(c) for c in zip(*points))
+        keep = np.isfinite(v)
+        label = ", ".join(f"{k}={val}" for k, val in json.loads(group).items()) or "all runs"
+        try:
+            line = fit_line(x[keep], v[keep], gamma=float(gamma[0]))
+        except ValueError as error:
+            out.append(f"- {label}: no line ({error})")
+            continue
+        out.append(f"- {label} ({int(keep.sum())} runs with a fit): v = {line.slope_mm_s:.3g}·ρi/ρm "
+                   f"{line.intercept_mm_s:+.3g} mm/s, R² = {line.r2:.2f}, slope/(−intercept) = "
+                   f"{line.slope_over_minus_intercept:.2f}, F = {line.F_mm_s:.3g} ± {line.F_se_mm_s:.2g} mm/s")
     return "\n".join(out) + "\n"
 
 

@@ -4,7 +4,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 RATIOS=0.2,0.35,0.5,0.8,2,3,5
-SCENE=reverse_buoyancy_light           # the field model, effective grain 330 µm (see README.md here)
+# Sections 1-13: the shipped light scene as it was before it got the front/back walls and the sphere's
+# gas force (a pure 2D bed; kept here as scene_2d.toml: the same physics, the same hashes)
+SCENE=docs/results/field/scene_2d.toml   # the field model, effective grain 330 µm (see README.md here)
 COMMON=(--set intruder.start_depth=0.5 --set duration_s=20 --quiet)
 # 1. velocity against density ratio: the main result
 sandbox sweep $SCENE --ratios $RATIOS --seeds 4 "${COMMON[@]}" --out docs/results/field/main
@@ -24,7 +26,7 @@ sandbox sweep $SCENE --ratios 0.2,0.5,2,5 --seeds 2 --set gas.intruder_shape=sph
 sandbox sweep $SCENE --ratios 2,3,5 --seeds 3 --set intruder.start_depth=0.85 --set duration_s=20 --quiet \
     --out docs/results/field/heavy_deep
 # 5. vacuum, tapping and the radius with the same bed and protocol
-sandbox sweep ${SCENE}_vacuum --ratios 0.2,0.5,2,5 --seeds 2 "${COMMON[@]}" --out docs/results/field/vacuum
+sandbox sweep reverse_buoyancy_light_vacuum --ratios 0.2,0.5,2,5 --seeds 2 "${COMMON[@]}" --out docs/results/field/vacuum
 sandbox sweep $SCENE --ratios 0.2,0.5,2,5 --seeds 2 --set shaking.waveform=tap --set shaking.frequency_hz=4 \
     --set shaking.gamma=12 --set shaking.tap_duration_s=0.06 "${COMMON[@]}" --out docs/results/field/tapping
 sandbox sweep $SCENE --ratios 0.2,5 --seeds 2 --vary intruder.radius_m=0.01,0.015 "${COMMON[@]}" \
@@ -64,9 +66,14 @@ sandbox sweep $SCENE --ratios $RATIOS --seeds 4 --set gas.intruder_shape=sphere 
 BEST=(--set gas.intruder_shape=sphere --set box.front_back_friction=0.5)
 sandbox sweep $SCENE --ratios 0.2,0.5,2,5 --seeds 2 --vary shaking.gamma=3,7,10 "${BEST[@]}" "${COMMON[@]}" \
     --out docs/results/field/walls_gamma
-sandbox sweep ${SCENE}_vacuum --ratios 0.2,0.5,2,5 --seeds 2 --set box.front_back_friction=0.5 "${COMMON[@]}" \
+sandbox sweep reverse_buoyancy_light_vacuum --ratios 0.2,0.5,2,5 --seeds 2 --set box.front_back_friction=0.5 "${COMMON[@]}" \
     --out docs/results/field/walls_vacuum
 sandbox sweep $SCENE --ratios 0.2,0.5,2,5 --seeds 2 --set shaking.waveform=tap --set shaking.frequency_hz=4 \
     --set shaking.gamma=12 --set shaking.tap_duration_s=0.06 "${BEST[@]}" "${COMMON[@]}" --out docs/results/field/walls_tapping
 sandbox sweep $SCENE --ratios 0.2,5 --seeds 2 --vary intruder.radius_m=0.01,0.015 "${BEST[@]}" "${COMMON[@]}" \
     --out docs/results/field/walls_radius
+# 15. the shipped field scenes, which now have those walls and the sphere's gas force (the best found):
+#     velocity against density ratio at the paper's drive, and both shipped scenes as shipped
+sandbox sweep reverse_buoyancy_light --ratios $RATIOS --seeds 4 "${COMMON[@]}" --out docs/results/field/best
+sandbox sweep reverse_buoyancy_light --ratios 0.2 --seeds 4 --quiet --out docs/results/field/best_shipped_light
+sandbox sweep reverse_buoyancy_heavy_field --ratios 5 --seeds 4 --quiet --out docs/results/field/best_shipped_heavy
