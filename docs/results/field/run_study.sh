@@ -77,3 +77,6 @@ sandbox sweep $SCENE --ratios 0.2,5 --seeds 2 --vary intruder.radius_m=0.01,0.01
 sandbox sweep reverse_buoyancy_light --ratios $RATIOS --seeds 4 "${COMMON[@]}" --out docs/results/field/best
 sandbox sweep reverse_buoyancy_light --ratios 0.2 --seeds 4 --quiet --out docs/results/field/best_shipped_light
 sandbox sweep reverse_buoyancy_heavy_field --ratios 5 --seeds 4 --quiet --out docs/results/field/best_shipped_heavy
+# 16. is the best configuration converged in the contact solver's iterations? (5 as shipped; 10, 20)
+sandbox sweep reverse_buoyancy_light --ratios 0.2,3,5 --seeds 4 --vary solver.iterations=10,20 "${COMMON[@]}" \
+    --out docs/results/field/walls_iterations
