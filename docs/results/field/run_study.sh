@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The resolved gas field study (issue 11): every figure in docs/results/field* comes from these commands.
-# Each sweep resumes where it stopped if interrupted. About 1.5 h on 2 cores.
+# Each sweep resumes where it stopped if interrupted. About 2.5 h on 2 cores.
 set -euo pipefail
 cd "$(dirname "$0")/../../.."
 RATIOS=0.2,0.35,0.5,0.8,2,3,5
