@@ -35,26 +35,58 @@ _ARBITER_FIELDS = (pymunk.batch.ArbiterFields.BODY_A_ID | pymunk.batch.ArbiterFi
 _FIXED = 2.0**40  # contact forces summed in units of 2^-40 N (1e-12 N; up to 8e6 N): exact, so order-free
 
 
-@njit(cache=True)
-def add_wall_friction(body_a, body_b, impulses, sorted_ids, sorted_rows, coefficient, mass, state, box_vy, dt,
-                      load, force):
-    """Add the front/back wall friction of every row to ``force`` (rows, 2); ``load`` is scratch.
+_GOLDEN = np.uint64(11400714819323198485)  # 2^64 / φ: Fibonacci hashing
 
-    ``body_a``/``body_b``/``impulses``: each contact's bodies and total impulse in the last step;
-    ``sorted_ids``/``sorted_rows``: the batch rows' body ids, sorted, and the row of each;
+
+@njit(cache=True)
+def _slot(key, bits):
+    return np.int64(((key >> np.uint64(4)) * _GOLDEN) >> np.uint64(64 - bits))
+
+
+@njit(cache=True)
+def build_row_table(ids, bits):
+    """An open-addressing table body id → batch row (ids are pymunk's addresses; 0 marks an empty slot)."""
+    size = 1 << bits
+    keys = np.zeros(size, dtype=np.uint64)
+    rows = np.full(size, -1, dtype=np.int64)
+    for row in range(ids.shape[0]):
+        j = _slot(ids[row], bits)
+        while keys[j] != 0:
+            j = (j + 1) & (size - 1)
+        keys[j] = ids[row]
+        rows[j] = row
+    return keys, rows
+
+
+@njit(cache=True)
+def _row_of(key, keys, rows, bits):
+    size = keys.shape[0]
+    j = _slot(key, bits)
+    while keys[j] != 0:
+        if keys[j] == key:
+            return rows[j]
+        j = (j + 1) & (size - 1)
+    return -1  # not a row: a static wall
+
+
+@njit(cache=True)
+def add_wall_friction(bodies, impulses, keys, rows, bits, coefficient, mass, state, box_vy, dt, load, force):
+    """Add the front/back wall friction of every row to ``force`` (rows, 2).
+
+    ``bodies``/``impulses``: each contact's two body ids and total impulse in the last step;
+    ``keys``/``rows``/``bits``: the id → row table (:func:`build_row_table`);
     ``state``: rows of x, y, vx, vy; ``box_vy``: the walls' velocity (lab frame; 0 in the box's);
     ``load``: int64 scratch (rows), left holding each row's contact load in units of 2^-40 N.
     """
-    n_ids = sorted_ids.shape[0]
     load[:] = 0
-    for k in range(body_a.shape[0]):
+    for k in range(bodies.shape[0]):
         # pymunk lists the contacts in an order that changes from process to process (a hash of addresses):
         # summed in fixed point, the load is the same whatever the order, and so is the run
-        f = math.floor(math.hypot(impulses[k, 0], impulses[k, 1]) / dt * _FIXED + 0.5)
-        for body in (body_a[k], body_b[k]):
-            j = np.searchsorted(sorted_ids, body)
-            if j < n_ids and sorted_ids[j] == body:  # the static walls are not rows: skipped
-                load[sorted_rows[j]] += np.int64(f)
+        f = np.int64(math.floor(math.hypot(impulses[k, 0], impulses[k, 1]) / dt * _FIXED + 0.5))
+        for side in range(2):
+            row = _row_of(bodies[k, side], keys, rows, bits)
+            if row >= 0:
+                load[row] += f
     for r in range(state.shape[0]):
         c = coefficient[r]
         if c == 0.0 or load[r] == 0:
@@ -76,10 +108,9 @@ class WallFriction:
                  radii: np.ndarray, masses: np.ndarray, batch_rows: int, intruder_row: int):
         buf = pymunk.batch.Buffer()
         pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.BODY_ID, buf)
-        ids = np.frombuffer(buf.int_buf(), dtype=np.uintp).copy()
-        order = np.argsort(ids)
-        self.sorted_ids = np.ascontiguousarray(ids[order])
-        self.sorted_rows = np.ascontiguousarray(order.astype(np.int64))
+        ids = np.frombuffer(buf.int_buf(), dtype=np.uint64).copy()
+        self.bits = max(4, int(math.ceil(math.log2(4 * max(1, ids.size)))))  # a quarter full at most
+        self.keys, self.rows = build_row_table(ids, self.bits)
         self.coefficient = np.zeros(batch_rows)
         self.coefficient[rows] = mu_k * (2.0 * np.asarray(radii)) / (2.0 * cell_thickness_m)
         self.mass = np.zeros(batch_rows)
@@ -98,10 +129,10 @@ class WallFriction:
         contacts = self._contacts
         contacts.clear()
         pymunk.batch.get_space_arbiters(space, _ARBITER_FIELDS, contacts)
-        bodies = np.frombuffer(contacts.int_buf(), dtype=np.uintp).reshape(-1, 2)
+        bodies = np.frombuffer(contacts.int_buf(), dtype=np.uint64).reshape(-1, 2)
         impulses = np.frombuffer(contacts.float_buf(), dtype=np.float64).reshape(-1, 2)
-        add_wall_friction(bodies[:, 0], bodies[:, 1], impulses, self.sorted_ids, self.sorted_rows, self.coefficient,
-                          self.mass, state, box_vy, dt, self.load, force)
+        add_wall_friction(bodies, impulses, self.keys, self.rows, self.bits, self.coefficient, self.mass, state,
+                          float(box_vy), dt, self.load, force)
 
     def push_own(self, space: pymunk.Space) -> None:
         """Set :attr:`force` on the space's bodies (when no gas field sets the forces)."""
