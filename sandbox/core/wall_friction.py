@@ -19,6 +19,8 @@ kinetic and stops it reversing a body's slide within one step (there is no stati
 at rest relative to the box feels none). A body with no contacts (a bed in flight) feels none either.
 
 ``box.front_back_friction`` is the product μ_w K (0, the default, is a pure 2D bed and costs nothing).
+Cost: one arbiter read through ``pymunk.batch`` and one compiled call per physics step, ~50–100 µs
+for the shipped bed's ~1200 contacts (``sandbox bench gas-cost``).
 """
 
 from __future__ import annotations
@@ -33,8 +35,6 @@ from numba import njit
 _ARBITER_FIELDS = (pymunk.batch.ArbiterFields.BODY_A_ID | pymunk.batch.ArbiterFields.BODY_B_ID
                    | pymunk.batch.ArbiterFields.TOTAL_IMPULSE)
 _FIXED = 2.0**40  # contact forces summed in units of 2^-40 N (1e-12 N; up to 8e6 N): exact, so order-free
-
-
 _GOLDEN = np.uint64(11400714819323198485)  # 2^64 / φ: Fibonacci hashing
 
 

@@ -18,6 +18,7 @@ from pathlib import Path
 
 NAME = "gas-cost"
 TARGET = 1.5
+SHIPPED = "field as shipped (330 µm, sphere, front/back walls)"
 
 _CHILD = r"""
 import json, os, sys, time
@@ -58,7 +59,10 @@ def models(quick: bool) -> dict[str, dict]:
               "field": field}
     if not quick:
         chosen["field, 1.5 bead-diameter cells"] = {**field, "gas.cell_bead_diameters": 1.5}
-        chosen["field + front/back walls (μ_w·K = 0.5)"] = {**field, "box.front_back_friction": 0.5}
+        # the shipped field scenes' configuration, and the piston on the same bed (the walls cost both)
+        walls = {"box.front_back_friction": 0.5}
+        chosen["darcy (piston) + front/back walls"] = {"gas.model": "darcy", **walls}
+        chosen[SHIPPED] = {**field, "gas.grain_diameter_m": 330e-6, "gas.intruder_shape": "sphere", **walls}
     return chosen
 
 
@@ -81,10 +85,17 @@ def run(quick: bool, out: Path) -> dict:
     piston = rows["darcy (piston)"]["wall_per_sim_s"]
     for row in rows.values():
         row["over_piston"] = row["wall_per_sim_s"] / piston
-    return {"scene": scene, "simulated_s": seconds, "core": core, "models": rows, "target_over_piston": TARGET,
-            "passed": rows["field"]["over_piston"] <= TARGET}
+    result = {"scene": scene, "simulated_s": seconds, "core": core, "models": rows, "target_over_piston": TARGET,
+              "passed": rows["field"]["over_piston"] <= TARGET}
+    if SHIPPED in rows:  # the gas model's cost on the same bed: the walls are the bed's, not the gas's
+        result["shipped_over_piston_with_walls"] = (rows[SHIPPED]["wall_per_sim_s"]
+                                                    / rows["darcy (piston) + front/back walls"]["wall_per_sim_s"])
+    return result
 
 
 def headline(result: dict) -> str:
-    return "; ".join(f"{label}: {row['wall_per_sim_s']:.2f} wall-s per sim-s (x{row['over_piston']:.2f} the piston)"
-                     for label, row in result["models"].items()) + f"; target x{result['target_over_piston']}"
+    text = "; ".join(f"{label}: {row['wall_per_sim_s']:.2f} wall-s per sim-s (x{row['over_piston']:.2f} the piston)"
+                     for label, row in result["models"].items())
+    if "shipped_over_piston_with_walls" in result:
+        text += f"; as shipped over the piston with the same walls: x{result['shipped_over_piston_with_walls']:.2f}"
+    return text + f"; target x{result['target_over_piston']}"
