@@ -15,7 +15,7 @@ from sandbox.cli import main
 from sandbox.studies.measure import MIN_SEEDS, decide, pooled
 
 # A small bed whose intruder rises clearly: ±50 % in a handful of 0.3-s runs (the smoke scene itself is still).
-RISING = {"duration_s": 2.0, "shaking.gamma": 8.0, "intruder.density_ratio": 5.0}
+RISING = {"duration_s": 2.0, "shaking.gamma": 6.0, "intruder.density_ratio": 5.0, "intruder.start_depth": 0.9}
 RISING_SET = [arg for key, value in RISING.items() for arg in ("--set", f"{key}={value}")]
 
 

@@ -33,7 +33,8 @@ class Trajectory:
     """The strobe samples of one run, one array entry per drive cycle, heights in the container frame (m).
 
     ``in_window`` marks the samples the velocity fit uses (the intruder's first transit: at least
-    ``tracker.margin_m`` from floor and surface, up to the first sample that is not). :meth:`rows` gives the ``trajectory.csv`` rows in :attr:`COLUMNS` order.
+    ``tracker.margin_m`` from floor and surface, up to the first sample that is not once
+    ``tracker.min_samples`` are in). :meth:`rows` gives the ``trajectory.csv`` rows in :attr:`COLUMNS` order.
     """
 
     cycle: np.ndarray
@@ -95,8 +96,9 @@ class RunSummary:
     frame: str = _doc("`container` or `lab` (see How the simulation is set up)")
     velocity_mm_s: float | None = _doc(
         "least-squares slope of the intruder's height against time over its first transit: the strobe samples taken "
-        "while it is inside the bed (≥ `tracker.margin_m` from floor and surface), up to the first that is not (so "
-        "bobbing under the surface after arriving does not count); `null` when fewer than `tracker.min_samples`")
+        "while it is inside the bed (≥ `tracker.margin_m` from floor and surface), up to the first that is not once "
+        "`tracker.min_samples` are in (so bobbing under the surface after arriving does not count); `null` when fewer "
+        "than `tracker.min_samples`")
     velocity_se_mm_s: float | None = _doc(
         "its standard error; it propagates the autocovariance of the per-cycle increments (the intruder does a "
         "random walk on top of its drift, which plain least-squares errors understate many times)")

@@ -3,10 +3,11 @@
 Once per drive cycle, at a fixed phase, the world reports the intruder's centre and the bed
 surface in the container frame. The velocity is the least-squares slope of height against
 time over the intruder's first transit: the samples taken while it is inside the bed (at least
-``margin_m`` from floor and surface), from the first such sample up to the first that is not.
-Once it has reached the surface (or the floor) the transit is over: a heavy intruder that arrives
+``margin_m`` from floor and surface), up to the first that is not once ``min_samples`` of them are
+in. Once it has reached the surface (or the floor) the transit is over: a heavy intruder that arrives
 and then bobs under a loose top layer, in and out of the margin, until the run stops does not add
-that hovering to its rise.
+that hovering to its rise. (An exit before ``min_samples`` samples, a short transit's flicker at the
+margin, does not close the window: the fit would have nothing to fit.)
 
 Its uncertainty must respect what the trajectory is: a drift plus a random walk (the intruder
 is kicked every cycle) plus short-lived jitter (the bed flies and lands). Ordinary least-squares
@@ -106,8 +107,8 @@ class IntruderTracker:
         self.in_window: list[bool] = []
         self._at_surface = 0
         self._at_floor = 0
-        self._entered = False  # a sample inside the bed has been taken
-        self._transit_over = False  # and a later one was not: the fit window is closed
+        self._inside_samples = 0  # samples inside the bed so far
+        self._transit_over = False  # one was not, after min_samples were: the fit window is closed
         self.stop_reason: str | None = None
 
     def add(self, cycle: int, time_s: float, x_m: float, y_m: float, surface_m: float, base_m: float,
@@ -124,9 +125,9 @@ class IntruderTracker:
         top_gap = dense - margin - (y_m + self.radius)
         bottom_gap = y_m - self.radius - margin
         inside = top_gap >= 0 and bottom_gap >= 0
-        if inside:
-            self._entered = True
-        elif self._entered:
+        if inside and not self._transit_over:
+            self._inside_samples += 1
+        elif not inside and self._inside_samples >= self.settings.min_samples:
             self._transit_over = True
         inside = inside and not self._transit_over
         self.cycles.append(cycle)

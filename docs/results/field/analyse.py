@@ -11,7 +11,7 @@ solid-fraction surface over the second half of the run).
 
 The fitted velocities are recomputed here from each stored trajectory with the sandbox's own fit
 (`sandbox.core.tracker.fit_velocity`) over the run's *first transit*: the in-bed samples up to the
-first that is not, as the tracker fits since the first-transit window (2026-12-14). Sweeps made before
+first that is not once six are in, as the tracker fits since the first-transit window (2026-12-14). Sweeps made before
 it fitted every in-bed sample, so a heavy intruder that reached the top and bobbed there, in and out
 of the margin, had that hovering in its fit (their results.csv and fit.json keep those figures; the
 trajectories are the same either way). The line is fitted over the runs, unweighted.
@@ -39,20 +39,29 @@ def _trajectory(folder: Path, task_id: str) -> dict[str, np.ndarray]:
     with open(folder / "trajectories" / f"{task_id}.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
     return {key: np.array([float(r[key]) if r.get(key) not in (None, "") else math.nan for r in rows])
-            for key in ("time_s", "intruder_y_m", "dense_surface_y_m", "in_window")}
+            for key in ("time_s", "intruder_y_m", "dense_surface_y_m")}
 
 
-def first_transit_velocity(traj: dict[str, np.ndarray], min_samples: int = 6) -> float:
-    """mm/s over the in-bed samples from the first one to the first that is not (NaN with too few)."""
-    inside = traj["in_window"] == 1
-    if not inside.any():
+def first_transit_velocity(traj: dict[str, np.ndarray], radius_m: float, margin_m: float = 0.005,
+                           min_samples: int = 6) -> float:
+    """mm/s over the in-bed samples up to the first that is not once ``min_samples`` are in, as the
+    tracker fits (NaN with too few). In the bed: the intruder at least ``margin_m`` from the floor and
+    the solid-fraction surface, from the stored heights (older trajectories' ``in_window`` marks every
+    in-bed sample, newer ones only the transit's)."""
+    y = traj["intruder_y_m"]
+    inside = (traj["dense_surface_y_m"] - margin_m - (y + radius_m) >= 0) & (y - radius_m - margin_m >= 0)
+    count, end = 0, inside.size
+    for i, flag in enumerate(inside):
+        if flag:
+            count += 1
+        elif count >= min_samples:
+            end = i
+            break
+    pick = inside.copy()
+    pick[end:] = False
+    if pick.sum() < min_samples:
         return math.nan
-    first = int(np.argmax(inside))
-    out = np.nonzero(~inside[first:])[0]
-    end = first + int(out[0]) if out.size else inside.size
-    if end - first < min_samples:
-        return math.nan
-    return 1e3 * fit_velocity(traj["time_s"][first:end], traj["intruder_y_m"][first:end]).velocity_m_s
+    return 1e3 * fit_velocity(traj["time_s"][pick], traj["intruder_y_m"][pick]).velocity_m_s
 
 
 def _mean_ci(values: list[float]) -> str:
@@ -84,14 +93,14 @@ def table(folder: Path, radius_m: float = 0.0125) -> str:
                 traj = _trajectory(folder, r["task_id"])
             except OSError:
                 continue
-            fitted.append(first_transit_velocity(traj))
+            radius = json.loads(r["overrides"]).get("intruder.radius_m", radius_m)
+            fitted.append(first_transit_velocity(traj, radius))
             runs.setdefault(group, []).append((ratio, fitted[-1], float(r["gamma"])))
             pick = traj["time_s"] <= traj["time_s"][0] + EARLY_S
             if pick.sum() >= 3:
                 early.append(1e3 * np.polyfit(traj["time_s"][pick], traj["intruder_y_m"][pick], 1)[0])
             if r["stop_reason"] == "duration":
                 late = traj["time_s"] >= traj["time_s"][-1] / 2
-                radius = json.loads(r["overrides"]).get("intruder.radius_m", radius_m)
                 gap = traj["dense_surface_y_m"][late] - (traj["intruder_y_m"][late] + radius)
                 if np.isfinite(gap).any():
                     stall.append(1e3 * float(np.nanmedian(gap)))
