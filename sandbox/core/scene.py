@@ -191,7 +191,8 @@ class Tracker:
                            "heights for the fit: floor (container frame, as the paper) or bed_base (above the "
                            "bed's underside: removes the bed's flights from the noise)")
     margin_m: float = param(0.005, NONNEGATIVE,
-                            "the fit uses samples whose intruder stays this far from floor and surface (until it first does not)")
+                            "the fit uses samples whose intruder stays this far from floor and surface (until it first does not, "
+                            "once min_samples are in)")
     exit_cycles: int = param(3, Check("int", ge=1),
                              "stop once the intruder has been at the surface or floor for this many cycles")
     min_samples: int = param(6, Check("int", ge=3), "fewest in-window samples for a velocity")

@@ -80,3 +80,8 @@ sandbox sweep reverse_buoyancy_heavy_field --ratios 5 --seeds 4 --quiet --out do
 # 16. is the best configuration converged in the contact solver's iterations? (5 as shipped; 10, 20)
 sandbox sweep reverse_buoyancy_light --ratios 0.2,3,5 --seeds 4 --vary solver.iterations=10,20 "${COMMON[@]}" \
     --out docs/results/field/walls_iterations
+# 17. around the shipped configuration: the walls at μ_w·K = 0.4, and the paper's own 230 µm grain with the walls
+sandbox sweep reverse_buoyancy_light --ratios $RATIOS --seeds 4 --set box.front_back_friction=0.4 "${COMMON[@]}" \
+    --out docs/results/field/walls_0.4
+sandbox sweep reverse_buoyancy_light --ratios $RATIOS --seeds 4 --set gas.grain_diameter_m=230e-6 "${COMMON[@]}" \
+    --out docs/results/field/walls_grain230
