@@ -62,7 +62,7 @@ sandbox sweep $SCENE --ratios $RATIOS --seeds 4 --vary box.front_back_friction=0
 # 13. the same walls with the sphere's gas force (the paper's intruders are spheres)
 sandbox sweep $SCENE --ratios $RATIOS --seeds 4 --set gas.intruder_shape=sphere --vary box.front_back_friction=0.35,0.5 \
     "${COMMON[@]}" --out docs/results/field/front_back_friction_sphere
-# 14. with those walls (μ_w·K = 0.5) and the sphere's gas force: Γ, vacuum, tapping and the radius again
+# 14. with those walls (μ_w·K = 0.5) and the sphere's gas force, at 330 µm: Γ, vacuum, tapping and the radius again
 BEST=(--set gas.intruder_shape=sphere --set box.front_back_friction=0.5)
 sandbox sweep $SCENE --ratios 0.2,0.5,2,5 --seeds 2 --vary shaking.gamma=3,7,10 "${BEST[@]}" "${COMMON[@]}" \
     --out docs/results/field/walls_gamma
@@ -72,16 +72,21 @@ sandbox sweep $SCENE --ratios 0.2,0.5,2,5 --seeds 2 --set shaking.waveform=tap -
     --set shaking.gamma=12 --set shaking.tap_duration_s=0.06 "${BEST[@]}" "${COMMON[@]}" --out docs/results/field/walls_tapping
 sandbox sweep $SCENE --ratios 0.2,5 --seeds 2 --vary intruder.radius_m=0.01,0.015 "${BEST[@]}" "${COMMON[@]}" \
     --out docs/results/field/walls_radius
-# 15. the shipped field scenes, which now have those walls and the sphere's gas force (the best found):
-#     velocity against density ratio at the paper's drive, and both shipped scenes as shipped
+# 15. the walls with the sphere's gas force and the 330 µm grain (shipped until 2026-12-14 09:40):
+#     velocity against density ratio at the paper's drive, and both field scenes as they were
+sandbox sweep reverse_buoyancy_light --ratios $RATIOS --seeds 4 --set gas.grain_diameter_m=330e-6 "${COMMON[@]}" \
+    --out docs/results/field/walls_330
+sandbox sweep reverse_buoyancy_light --ratios 0.2 --seeds 4 --set gas.grain_diameter_m=330e-6 --quiet \
+    --out docs/results/field/walls_330_shipped_light
+sandbox sweep reverse_buoyancy_heavy_field --ratios 5 --seeds 4 --set gas.grain_diameter_m=330e-6 --quiet \
+    --out docs/results/field/walls_330_shipped_heavy
+# 16. is the best configuration converged in the contact solver's iterations? (5 as shipped; 10, 20)
+sandbox sweep reverse_buoyancy_light --ratios 0.2,3,5 --seeds 4 --vary solver.iterations=10,20 \
+    --set gas.grain_diameter_m=330e-6 "${COMMON[@]}" --out docs/results/field/walls_iterations
+# 17. around it: the walls at μ_w·K = 0.4 (330 µm), and the paper's own 230 µm grain with the walls:
+#     the shipped field scenes since 2026-12-14 09:40 (the best found), and both as shipped
+sandbox sweep reverse_buoyancy_light --ratios $RATIOS --seeds 4 --set box.front_back_friction=0.4 \
+    --set gas.grain_diameter_m=330e-6 "${COMMON[@]}" --out docs/results/field/walls_0.4
 sandbox sweep reverse_buoyancy_light --ratios $RATIOS --seeds 4 "${COMMON[@]}" --out docs/results/field/best
 sandbox sweep reverse_buoyancy_light --ratios 0.2 --seeds 4 --quiet --out docs/results/field/best_shipped_light
 sandbox sweep reverse_buoyancy_heavy_field --ratios 5 --seeds 4 --quiet --out docs/results/field/best_shipped_heavy
-# 16. is the best configuration converged in the contact solver's iterations? (5 as shipped; 10, 20)
-sandbox sweep reverse_buoyancy_light --ratios 0.2,3,5 --seeds 4 --vary solver.iterations=10,20 "${COMMON[@]}" \
-    --out docs/results/field/walls_iterations
-# 17. around the shipped configuration: the walls at μ_w·K = 0.4, and the paper's own 230 µm grain with the walls
-sandbox sweep reverse_buoyancy_light --ratios $RATIOS --seeds 4 --set box.front_back_friction=0.4 "${COMMON[@]}" \
-    --out docs/results/field/walls_0.4
-sandbox sweep reverse_buoyancy_light --ratios $RATIOS --seeds 4 --set gas.grain_diameter_m=230e-6 "${COMMON[@]}" \
-    --out docs/results/field/walls_grain230

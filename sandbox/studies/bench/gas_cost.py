@@ -18,7 +18,7 @@ from pathlib import Path
 
 NAME = "gas-cost"
 TARGET = 1.5
-SHIPPED = "field as shipped (330 µm, sphere, front/back walls)"
+SHIPPED = "field as shipped (230 µm, sphere, front/back walls)"
 
 _CHILD = r"""
 import json, os, sys, time
@@ -62,7 +62,7 @@ def models(quick: bool) -> dict[str, dict]:
         # the shipped field scenes' configuration, and the piston on the same bed (the walls cost both)
         walls = {"box.front_back_friction": 0.5}
         chosen["darcy (piston) + front/back walls"] = {"gas.model": "darcy", **walls}
-        chosen[SHIPPED] = {**field, "gas.grain_diameter_m": 330e-6, "gas.intruder_shape": "sphere", **walls}
+        chosen[SHIPPED] = {**field, "gas.grain_diameter_m": 230e-6, "gas.intruder_shape": "sphere", **walls}
     return chosen
 
 
