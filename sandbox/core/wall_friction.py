@@ -66,7 +66,7 @@ def _row_of(key, keys, rows, bits):
         if keys[j] == key:
             return rows[j]
         j = (j + 1) & (size - 1)
-    return -1  # not a row: a static wall
+    return -1  # not a row: a static wall (the lab frame's kinematic box is a row, with coefficient 0)
 
 
 @njit(cache=True)
@@ -82,7 +82,10 @@ def add_wall_friction(bodies, impulses, keys, rows, bits, coefficient, mass, sta
     for k in range(bodies.shape[0]):
         # pymunk lists the contacts in an order that changes from process to process (a hash of addresses):
         # summed in fixed point, the load is the same whatever the order, and so is the run
-        f = np.int64(math.floor(math.hypot(impulses[k, 0], impulses[k, 1]) / dt * _FIXED + 0.5))
+        scaled = math.hypot(impulses[k, 0], impulses[k, 1]) / dt * _FIXED + 0.5
+        if not scaled < 9.0e18:  # a non-finite or absurd impulse (a blow-up the guards report): no load from it
+            continue
+        f = np.int64(math.floor(scaled))
         for side in range(2):
             row = _row_of(bodies[k, side], keys, rows, bits)
             if row >= 0:

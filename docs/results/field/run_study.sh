@@ -80,7 +80,7 @@ sandbox sweep reverse_buoyancy_light --ratios 0.2 --seeds 4 --set gas.grain_diam
     --out docs/results/field/walls_330_shipped_light
 sandbox sweep reverse_buoyancy_heavy_field --ratios 5 --seeds 4 --set gas.grain_diameter_m=330e-6 --quiet \
     --out docs/results/field/walls_330_shipped_heavy
-# 16. is the best configuration converged in the contact solver's iterations? (5 as shipped; 10, 20)
+# 16. is the 330 µm walls configuration converged in the contact solver's iterations? (5 as shipped; 10, 20)
 sandbox sweep reverse_buoyancy_light --ratios 0.2,3,5 --seeds 4 --vary solver.iterations=10,20 \
     --set gas.grain_diameter_m=330e-6 "${COMMON[@]}" --out docs/results/field/walls_iterations
 # 17. around it: the walls at μ_w·K = 0.4 (330 µm), and the paper's own 230 µm grain with the walls:

@@ -44,7 +44,7 @@ def configurations(quick: bool) -> dict[str, tuple[str, dict]]:
         "field 230 um": (base, {**field, "gas.grain_diameter_m": 230e-6}),
         "field 330 um": (base, {**field, "gas.grain_diameter_m": 330e-6}),
         "field 460 um": (base, {**field, "gas.grain_diameter_m": 460e-6}),
-        # the shipped field scenes: 330 µm, the 2.7 cm cell's front/back walls, a sphere's gas force
+        # 330 µm, the 2.7 cm cell's front/back walls, a sphere's gas force (the field scenes until 2026-12-14 09:40)
         "field 330 um + walls, sphere": (base, {**field, "gas.grain_diameter_m": 330e-6, "box.front_back_friction": 0.5,
                                                 "gas.intruder_shape": "sphere"}),
         "held": (base, {"gas.model": "held"}),
