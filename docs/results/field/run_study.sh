@@ -90,3 +90,5 @@ sandbox sweep reverse_buoyancy_light --ratios $RATIOS --seeds 4 --set box.front_
 sandbox sweep reverse_buoyancy_light --ratios $RATIOS --seeds 4 "${COMMON[@]}" --out docs/results/field/best
 sandbox sweep reverse_buoyancy_light --ratios 0.2 --seeds 4 --quiet --out docs/results/field/best_shipped_light
 sandbox sweep reverse_buoyancy_heavy_field --ratios 5 --seeds 4 --quiet --out docs/results/field/best_shipped_heavy
+# 18. the shipped configuration around its crossover: where does v change sign?
+sandbox sweep reverse_buoyancy_light --ratios 0.8,1,1.2,1.5 --seeds 6 "${COMMON[@]}" --out docs/results/field/best_crossover
