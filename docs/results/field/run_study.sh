@@ -92,3 +92,11 @@ sandbox sweep reverse_buoyancy_light --ratios 0.2 --seeds 4 --quiet --out docs/r
 sandbox sweep reverse_buoyancy_heavy_field --ratios 5 --seeds 4 --quiet --out docs/results/field/best_shipped_heavy
 # 18. the shipped configuration around its crossover: where does v change sign?
 sandbox sweep reverse_buoyancy_light --ratios 0.8,1,1.2,1.5 --seeds 6 "${COMMON[@]}" --out docs/results/field/best_crossover
+# 19. the shipped configuration (230 µm) against Γ, under taps and with other radii (vacuum with the walls
+#     does not depend on the grain or the gas force: walls_vacuum/ stands for it)
+sandbox sweep reverse_buoyancy_light --ratios 0.2,0.5,2,5 --seeds 2 --vary shaking.gamma=3,7,10 "${COMMON[@]}" \
+    --out docs/results/field/best_gamma
+sandbox sweep reverse_buoyancy_light --ratios 0.2,0.5,2,5 --seeds 2 --set shaking.waveform=tap --set shaking.frequency_hz=4 \
+    --set shaking.gamma=12 --set shaking.tap_duration_s=0.06 "${COMMON[@]}" --out docs/results/field/best_tapping
+sandbox sweep reverse_buoyancy_light --ratios 0.2,5 --seeds 2 --vary intruder.radius_m=0.01,0.015 "${COMMON[@]}" \
+    --out docs/results/field/best_radius
