@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pymunk
+import pymunk.batch
 import pytest
 
 from sandbox.core.scene import load_scene
@@ -65,8 +66,10 @@ def test_a_disc_sliding_on_the_floor_decelerates_at_c_g():
     for _ in range(100):  # rest on the floor first, so the contact carries its weight
         space.step(dt)
     body.velocity = (v0, 0.0)
-    friction = WallFriction(space, mu_k=0.5, cell_thickness_m=0.027, rows=np.array([0]), radii=np.array([radius]),
-                            masses=np.array([mass]), batch_rows=1, intruder_row=0)
+    buf = pymunk.batch.Buffer()
+    pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.BODY_ID, buf)
+    friction = WallFriction(np.frombuffer(buf.int_buf(), dtype=np.uint64), mu_k=0.5, cell_thickness_m=0.027,
+                            rows=np.array([0]), radii=np.array([radius]), masses=np.array([mass]), intruder_row=0)
     c = 0.5 * 2 * radius / (2 * 0.027)
     state = np.zeros((1, 4))
     speeds = []

@@ -107,11 +107,12 @@ def add_wall_friction(bodies, impulses, keys, rows, bits, coefficient, mass, sta
 class WallFriction:
     """The front/back wall friction of one world: :meth:`add` puts it into a force array per step."""
 
-    def __init__(self, space: pymunk.Space, *, mu_k: float, cell_thickness_m: float, rows: np.ndarray,
-                 radii: np.ndarray, masses: np.ndarray, batch_rows: int, intruder_row: int):
-        buf = pymunk.batch.Buffer()
-        pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.BODY_ID, buf)
-        ids = np.frombuffer(buf.int_buf(), dtype=np.uint64).copy()
+    def __init__(self, ids: np.ndarray, *, mu_k: float, cell_thickness_m: float, rows: np.ndarray,
+                 radii: np.ndarray, masses: np.ndarray, intruder_row: int):
+        """``ids``: the body id of every ``pymunk.batch`` row (the world's layout); ``rows``, ``radii``,
+        ``masses``: the beads' and the intruder's rows and sizes."""
+        ids = np.ascontiguousarray(ids, dtype=np.uint64)
+        batch_rows = ids.size
         self.bits = max(4, int(math.ceil(math.log2(4 * max(1, ids.size)))))  # a quarter full at most
         self.keys, self.rows = build_row_table(ids, self.bits)
         self.coefficient = np.zeros(batch_rows)

@@ -247,9 +247,10 @@ class World:
         """Rows of beads and intruder in pymunk.batch's body order (it lists every non-static body)."""
         buf = pymunk.batch.Buffer()
         pymunk.batch.get_space_bodies(self.space, pymunk.batch.BodyFields.BODY_ID, buf)
-        ids = np.frombuffer(buf.int_buf(), dtype=np.uintp)
+        ids = np.frombuffer(buf.int_buf(), dtype=np.uint64).copy()
         row_of = {int(body_id): row for row, body_id in enumerate(ids)}
         self._batch_rows = len(ids)
+        self._batch_ids = ids  # each row's body id (the wall friction maps contacts to rows with it)
         beads = np.array([row_of[b.id] for b in self.beads], dtype=np.intp)
         return beads, row_of[self.intruder.id]
 
@@ -297,8 +298,8 @@ class World:
         rows = np.append(self._bead_rows, self._intruder_row)
         radii = np.append(self.bead_radii, self.scene.intruder.radius_m)
         masses = np.array([body.mass for body in self.beads] + [self.intruder.mass])
-        return WallFriction(self.space, mu_k=box.front_back_friction, cell_thickness_m=box.cell_thickness_m, rows=rows,
-                            radii=radii, masses=masses, batch_rows=self._batch_rows, intruder_row=self._intruder_row)
+        return WallFriction(self._batch_ids, mu_k=box.front_back_friction, cell_thickness_m=box.cell_thickness_m,
+                            rows=rows, radii=radii, masses=masses, intruder_row=self._intruder_row)
 
     def set_density_ratio(self, density_ratio: float) -> None:
         """Give the intruder density ``density_ratio · ρm`` (allowed at any time, e.g. live in the viewer)."""

@@ -13,6 +13,7 @@ from __future__ import annotations
 import io
 import math
 import os
+import re
 import sys
 import tempfile
 import time
@@ -154,8 +155,6 @@ class FrameSink:
 
     def _ffmpeg_reason(self) -> str | None:
         """The most telling line of ffmpeg's log ("No space left on device", ...), without its "[mp4 @ 0x..]" tag."""
-        import re
-
         try:
             self._log.seek(0)
             lines = [re.sub(r"^\[[^]]*\]\s*", "", line.strip()) for line in

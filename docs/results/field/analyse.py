@@ -9,8 +9,8 @@ first 2 s: the rise or fall before a heavy intruder stalls) and, for runs that d
 floor or surface, the *stall* depth (median gap between the intruder's top and the bed's
 solid-fraction surface over the second half of the run).
 
-The fitted velocities are recomputed here from each stored trajectory with the sandbox's own fit
-(`sandbox.core.tracker.fit_velocity`) over the run's *first transit*: the in-bed samples up to the
+The fitted velocities are recomputed here from each stored trajectory by the sandbox's own tracker
+(`sandbox.core.tracker.IntruderTracker`) over the run's *first transit*: the in-bed samples up to the
 first that is not once six are in, as the tracker fits since the first-transit window (2026-12-14). Sweeps made before
 it fitted every in-bed sample, so a heavy intruder that reached the top and bobbed there, in and out
 of the margin, had that hovering in its fit (their results.csv and fit.json keep those figures; the
@@ -29,7 +29,8 @@ import numpy as np
 from scipy import stats
 
 from sandbox.core.model import fit_line
-from sandbox.core.tracker import fit_velocity
+from sandbox.core.scene import Tracker as TrackerSettings
+from sandbox.core.tracker import IntruderTracker
 
 HERE = Path(__file__).resolve().parent
 EARLY_S = 2.0
@@ -39,29 +40,19 @@ def _trajectory(folder: Path, task_id: str) -> dict[str, np.ndarray]:
     with open(folder / "trajectories" / f"{task_id}.csv", newline="") as handle:
         rows = list(csv.DictReader(handle))
     return {key: np.array([float(r[key]) if r.get(key) not in (None, "") else math.nan for r in rows])
-            for key in ("time_s", "intruder_y_m", "dense_surface_y_m")}
+            for key in ("time_s", "intruder_y_m", "surface_y_m", "dense_surface_y_m")}
 
 
-def first_transit_velocity(traj: dict[str, np.ndarray], radius_m: float, margin_m: float = 0.005,
-                           min_samples: int = 6) -> float:
-    """mm/s over the in-bed samples up to the first that is not once ``min_samples`` are in, as the
-    tracker fits (NaN with too few). In the bed: the intruder at least ``margin_m`` from the floor and
-    the solid-fraction surface, from the stored heights (older trajectories' ``in_window`` marks every
-    in-bed sample, newer ones only the transit's)."""
-    y = traj["intruder_y_m"]
-    inside = (traj["dense_surface_y_m"] - margin_m - (y + radius_m) >= 0) & (y - radius_m - margin_m >= 0)
-    count, end = 0, inside.size
-    for i, flag in enumerate(inside):
-        if flag:
-            count += 1
-        elif count >= min_samples:
-            end = i
-            break
-    pick = inside.copy()
-    pick[end:] = False
-    if pick.sum() < min_samples:
-        return math.nan
-    return 1e3 * fit_velocity(traj["time_s"][pick], traj["intruder_y_m"][pick]).velocity_m_s
+def first_transit_velocity(traj: dict[str, np.ndarray], radius_m: float) -> float:
+    """mm/s over the run's first transit, as the tracker fits it (NaN without a fit): the stored strobe
+    samples are fed to a fresh :class:`IntruderTracker` with the default settings, so older
+    trajectories (whose ``in_window`` marks every in-bed sample) are refitted the same way."""
+    tracker = IntruderTracker(TrackerSettings(), radius_m)
+    for t, y, surface, dense in zip(traj["time_s"], traj["intruder_y_m"], traj["surface_y_m"],
+                                    traj["dense_surface_y_m"]):
+        tracker.add(0, float(t), 0.0, float(y), float(surface), 0.0, float(dense))
+    estimate = tracker.estimate()
+    return math.nan if estimate is None else 1e3 * estimate.velocity_m_s
 
 
 def _mean_ci(values: list[float]) -> str:
