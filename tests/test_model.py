@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from sandbox.core import model
 from sandbox.cli import main
+from sandbox.core import model
 
 
 def test_the_papers_numbers():

@@ -8,8 +8,8 @@ import pytest
 
 from sandbox.cli import main
 from sandbox.core.experiment import Experiment
-from sandbox.show.render import BAND_COLOURS, INTRUDER_COLOUR, Renderer
 from sandbox.core.scene import load_scene
+from sandbox.show.render import BAND_COLOURS, INTRUDER_COLOUR, Renderer
 
 
 def _pixel(surface, x, y):

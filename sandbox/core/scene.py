@@ -29,8 +29,14 @@ from typing import Any
 
 from . import drive as _drive
 from .errors import InputError
-from .geometry import (MAX_FILL_FRACTION, RANDOM_CLOSE_PACKING_2D, lattice_rows, max_bead_radius, mean_bead_area,
-                       predicted_bed_height)
+from .geometry import (
+    MAX_FILL_FRACTION,
+    RANDOM_CLOSE_PACKING_2D,
+    lattice_rows,
+    max_bead_radius,
+    mean_bead_area,
+    predicted_bed_height,
+)
 
 
 # --------------------------------------------------------------------------- field checks
@@ -312,7 +318,7 @@ class Scene:
         s = self.shaking
         return _drive.Drive(s.waveform, s.frequency_hz, s.amplitude_m, s.tap_duration_s)
 
-    def with_overrides(self, overrides: dict[str, Any]) -> "Scene":
+    def with_overrides(self, overrides: dict[str, Any]) -> Scene:
         """A new scene with dotted-path overrides applied and validated like the file."""
         raw = self.to_dict()
         raw["description"] = self.description

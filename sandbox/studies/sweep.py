@@ -277,7 +277,7 @@ def probe_dask_address(address: str) -> None:
                 if not chunk:
                     break
                 head += chunk
-    except socket.timeout:
+    except TimeoutError:
         raise _dask_error(address, f"something listens there but said nothing within {PROBE_TIMEOUT_S:g} s; "
                           "a Dask scheduler greets at once (is this the scheduler's port, 8786 by default?)") from None
     except OSError as exc:

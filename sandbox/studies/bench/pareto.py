@@ -20,10 +20,10 @@ NAME = "pareto"
 
 
 def _velocity_runs(scene_name: str, overrides: dict, seeds: list[int], workers: int) -> list[dict]:
+    import tomllib
+
     from ...core.scene import resolve_scene_path
     from ..sweep import run_task
-
-    import tomllib
 
     raw = tomllib.loads(resolve_scene_path(scene_name).read_text())
     payloads = [{"task_id": f"{scene_name}-{seed}", "scene_name": scene_name, "scene_source": scene_name,
