@@ -15,11 +15,12 @@ NAME = "render"
 
 def run(quick: bool, out: Path) -> dict:
     """Frame draw time with 800+ discs at 1280x720, and an MP4 export against the same run headless."""
+    # the show adapters quiet pygame's banner (it would land in --json output): import one before pygame
+    from ...show.render import Renderer  # noqa: I001
     import pygame
 
     from ...core.experiment import Experiment
     from ...core.scene import load_scene
-    from ...show.render import Renderer  # first: it quiets pygame's banner, which would land in --json output
     from ...show.video import render_video
 
     overrides = {"beads.count": 820, "box.height_m": 0.32}
