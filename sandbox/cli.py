@@ -25,7 +25,7 @@ class _Parser(argparse.ArgumentParser):
         raise InputError(f"{self.prog}: {message} (see {self.prog} --help)")
 
 
-ALLOW_LONG_HELP = "run it even when the estimated work exceeds a day (see README, Exit codes)"
+ALLOW_LONG_HELP = "run it even when the estimated work exceeds a day (see docs/manual.md, Exit codes)"
 
 
 def _add_allow_long(parser: argparse.ArgumentParser) -> None:
@@ -89,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     sub.add_parser("list", help="one line per shipped scene")
     fields = sub.add_parser("fields", help="every scene field with its default and what it accepts")
-    fields.add_argument("--markdown", action="store_true", help="as the README's Markdown table")
+    fields.add_argument("--markdown", action="store_true", help="as the Markdown tables of docs/manual.md")
     fields.add_argument("--summary", action="store_true", help="the fields of a run's summary instead")
 
     run = sub.add_parser("run", help="shake a scene and measure the intruder's velocity")

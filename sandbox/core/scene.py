@@ -99,7 +99,7 @@ class Check:
 
 
 def param(default, check: Check, doc: str):
-    """A scene field: its default, what it accepts and a one-line description (shown in the README)."""
+    """A scene field: its default, what it accepts and a one-line description (shown in docs/manual.md)."""
     return field(default=default, metadata={"check": check, "doc": doc})
 
 
@@ -590,7 +590,7 @@ def _check_relations(scene: Scene, source: str, over: set[str]) -> None:
 
 
 def field_docs() -> list[tuple[str, str, str]]:
-    """(dotted name, default, description) for every field, for the README and `sandbox fields`."""
+    """(dotted name, default, description) for every field, for docs/manual.md and `sandbox fields`."""
     rows = [(k, _show(TOP_DEFAULTS[k]), f"{TOP_DOCS[k]} ({TOP_LEVEL[k].allowed()})") for k in TOP_LEVEL]
     for section, cls in SECTIONS.items():
         for f in dataclasses.fields(cls):
