@@ -33,7 +33,7 @@ def _airborne_world(model: str, ratio: float, **extra):
     world.bulk_density_kg_m3 = 0.8 * world.scene.beads.density_kg_m3
     from sandbox.core.gas import make_gas
 
-    world.gas = make_gas(world.scene.gas, world.bulk_density_kg_m3, world.dt)
+    world.set_gas(make_gas(world.scene.gas, world.bulk_density_kg_m3, world.dt))
     world.set_density_ratio(ratio)
     return world
 

@@ -217,7 +217,7 @@ def test_low_permeability_limit_holds_the_bed_like_the_held_model():
         mass += world.intruder.mass
         for _ in range(int(0.6 / world.dt)):
             world.step(1)
-            highest = max(highest, world.base_height())
+            highest = max(highest, world.probes.base_height())
             g_eff = world.drive.apparent_gravity_at(world.time_s)
             if model == "field" and g_eff > 10:
                 force = -world.gas.last()["floor_pressure_pa"] * world.scene.box.width_m * world.scene.box.depth_m

@@ -95,8 +95,8 @@ def test_in_a_shaken_bed_the_friction_works_against_the_beads_motion_and_is_off_
     dissipated, active = 0.0, 0
     for _ in range(60):  # one drive cycle, through the bed's flight and landing
         world.step(1)
-        state = world._read_bodies()
-        force = np.zeros((world._batch_rows, 2))
+        state = world.read_bodies()
+        force = np.zeros((world.batch_rows, 2))
         world.wall_friction.add(world.space, state, 0.0, world.intruder.mass, world.physics_dt, force)
         power = float(np.sum(force * state[:, 2:4]))
         assert power <= 1e-12

@@ -101,8 +101,9 @@ class Experiment:
             raise
         x, y = positions[-1]
         beads = positions[:-1]
-        self.tracker.add(self.cycle, world.time_s, float(x), float(y), world.surface_height(beads),
-                         world.base_height(beads), world.dense_surface_height(positions))
+        probes = world.probes
+        self.tracker.add(self.cycle, world.time_s, float(x), float(y), probes.surface_height(beads),
+                         probes.base_height(beads), probes.dense_surface_height(positions))
         self.cycle += 1
         self.next_strobe_step = self._strobe_step(self.cycle)
 

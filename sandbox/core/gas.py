@@ -63,6 +63,8 @@ import math
 import numpy as np
 import pymunk.batch
 
+from .pipeline import ForceModel, StepState
+
 
 def carman_kozeny_permeability(grain_diameter_m: float, porosity: float) -> float:
     """k = d² ε³ / (180 (1 − ε)²), in m²."""
@@ -149,6 +151,44 @@ class SolidVelocityProbe:
         pymunk.batch.get_space_bodies(self.space, pymunk.batch.BodyFields.VELOCITY, buf)
         velocity = np.frombuffer(buf.float_buf(), dtype=np.float64)
         return float(velocity[1::2] @ self.weights)
+
+
+class UniformGas(ForceModel):
+    """The pipeline's force model for ``held`` and ``darcy``: the bed's acceleration rides on the space's gravity
+    (every disc gets ρ V a_bed through it) and the intruder gets its correction, equation (3), with its own term
+    implicit (:func:`intruder_gas_coefficient`)."""
+
+    name = "gas"
+    adds_forces = True
+
+    def __init__(self, gas, space, rows: np.ndarray, radii: np.ndarray, batch_rows: int, intruder_row: int,
+                 bulk_density_kg_m3: float, intruder_volume_m3: float, dt_s: float):
+        self.gas = gas
+        self.probe = SolidVelocityProbe(space, rows, radii, batch_rows) if gas.needs_state else None
+        self.intruder_row = intruder_row
+        self.bulk_density_kg_m3 = bulk_density_kg_m3
+        self.volume_m3 = intruder_volume_m3
+        self.dt_s = dt_s
+        self.factor = 0.0
+
+    def intruder_changed(self, mass_kg: float, density_ratio: float) -> None:
+        stiffness = 0.0
+        if self.gas.name == "darcy":
+            weight = float(self.probe.weights[self.intruder_row])
+            stiffness = self.gas.rate_per_s / density_ratio * weight * self.dt_s
+        self.factor = intruder_gas_coefficient(self.bulk_density_kg_m3, density_ratio, self.volume_m3, stiffness)
+
+    def apply_step(self, step: StepState) -> None:
+        relative = self.probe.mean_vertical_velocity() - step.box_vy if self.probe is not None else 0.0
+        if not -1e30 < relative < 1e30:  # a disc went non-finite: stop before the spatial hash sees it
+            step.halt = True
+            return
+        bed_acceleration = self.gas.bed_acceleration(step.g_eff, relative)
+        step.gravity += bed_acceleration
+        step.force[self.intruder_row, 1] += self.factor * bed_acceleration
+
+    def summary(self) -> dict:
+        return {}
 
 
 def intruder_correction_force(bulk_density_kg_m3: float, intruder_density_kg_m3: float, volume_m3: float,

@@ -91,6 +91,8 @@ import numpy as np
 import pymunk.batch
 from numba import njit
 
+from .pipeline import ForceModel, StepState
+
 MIN_POROSITY = 0.26  # densest packing of spheres: no real bed is denser
 MAX_POROSITY = 0.95  # beyond, the "bed" is air with a few grains; k is then large enough that p ≈ 0
 REGULARISING_AREA = 0.5  # face velocity ΣAv / max(ΣA, 0.5 φ0 h²): tends to the solid flux where dilute
@@ -465,14 +467,17 @@ DIAGNOSTICS = ("floor_pressure_pa", "max_abs_pressure_pa", "total_force_x_n", "t
 
 
 # ----------------------------------------------------------------------------------- the model
-class GasField:
+class GasField(ForceModel):
     """The pressure field of one world's bed; :meth:`apply` sets the gas force on every body.
 
-    Built after settling (it needs the settled bed's height and packing fraction φ0).
+    Built after settling (it needs the settled bed's height and packing fraction φ0). As the step pipeline's
+    force model (:meth:`apply_step`) it writes every row of the shared force array, so it runs first.
     """
 
     name = "field"
     needs_state = True
+    reads_bodies = True
+    adds_forces = True
 
     def __init__(self, spec, *, width_m: float, box_height_m: float, bed_height_m: float, depth_m: float,
                  bead_radius_m: float, bead_radii: np.ndarray, bead_density_kg_m3: float, packing_fraction: float,
@@ -507,6 +512,7 @@ class GasField:
         self.diagnostics = np.zeros(len(DIAGNOSTICS))
         self.max_abs_pressure_pa = 0.0
         self.updates = 0
+        self.intruder_mass = 0.0
 
     @property
     def grid_height_m(self) -> float:
@@ -515,13 +521,23 @@ class GasField:
     def apply(self, state: np.ndarray, y_offset: float, v_offset: float, intruder_mass: float) -> None:
         """Update p from the bodies' state (rows, 4: x, y, vx, vy; lab frame minus the box's
         offset and velocity) and fill :attr:`force` for every body row."""
+        self._update(state, y_offset, v_offset, intruder_mass, self.force)
+
+    def _update(self, state, y_offset: float, v_offset: float, intruder_mass: float, force: np.ndarray) -> None:
         field_update(state, self.bead_rows, self.bead_area, self.intruder_row, self.ipx, self.ipy, self.ipt_area,
-                     self.radius, y_offset, v_offset, intruder_mass, self.p, self.params, self.force,
+                     self.radius, y_offset, v_offset, intruder_mass, self.p, self.params, force,
                      self.diagnostics)
         self.updates += 1
         peak = self.diagnostics[1]
         if not math.isfinite(peak) or peak > self.max_abs_pressure_pa:
             self.max_abs_pressure_pa = peak if math.isfinite(peak) else float("inf")
+
+    def apply_step(self, step: StepState) -> None:
+        """The pipeline's forces stage: update p and write the gas force of every row into ``step.force``."""
+        self._update(step.bodies, step.box_y, step.box_vy, self.intruder_mass, step.force)
+
+    def intruder_changed(self, mass_kg: float, density_ratio: float) -> None:
+        self.intruder_mass = mass_kg
 
     def push(self, space) -> None:
         """Set the forces on the space's bodies (pymunk clears forces after every step)."""

@@ -32,6 +32,8 @@ import pymunk
 import pymunk.batch
 from numba import njit
 
+from .pipeline import ForceModel, StepState
+
 _ARBITER_FIELDS = (pymunk.batch.ArbiterFields.BODY_A_ID | pymunk.batch.ArbiterFields.BODY_B_ID
                    | pymunk.batch.ArbiterFields.TOTAL_IMPULSE)
 _FIXED = 2.0**40  # contact forces summed in units of 2^-40 N (1e-12 N; up to 8e6 N): exact, so order-free
@@ -104,13 +106,20 @@ def add_wall_friction(bodies, impulses, keys, rows, bits, coefficient, mass, sta
         force[r, 1] -= magnitude * vy / speed
 
 
-class WallFriction:
-    """The front/back wall friction of one world: :meth:`add` puts it into a force array per step."""
+class WallFriction(ForceModel):
+    """The front/back wall friction of one world: :meth:`add` puts it into a force array per step (the step
+    pipeline's force model: after the gas, from the bodies' state and the last step's contacts)."""
+
+    name = "walls"
+    reads_bodies = True
+    adds_forces = True
 
     def __init__(self, ids: np.ndarray, *, mu_k: float, cell_thickness_m: float, rows: np.ndarray,
-                 radii: np.ndarray, masses: np.ndarray, intruder_row: int):
+                 radii: np.ndarray, masses: np.ndarray, intruder_row: int, space: pymunk.Space | None = None):
         """``ids``: the body id of every ``pymunk.batch`` row (the world's layout); ``rows``, ``radii``,
-        ``masses``: the beads' and the intruder's rows and sizes."""
+        ``masses``: the beads' and the intruder's rows and sizes; ``space``: the one :meth:`apply_step` reads
+        the contacts of."""
+        self.space = space
         ids = np.ascontiguousarray(ids, dtype=np.uint64)
         batch_rows = ids.size
         self.bits = max(4, int(math.ceil(math.log2(4 * max(1, ids.size)))))  # a quarter full at most
@@ -129,7 +138,10 @@ class WallFriction:
     def add(self, space: pymunk.Space, state: np.ndarray, box_vy: float, intruder_mass: float, dt: float,
             force: np.ndarray) -> None:
         """Add the friction to ``force`` (rows, 2) from the last step's contacts and ``state`` (rows, 4)."""
-        self.mass[self.intruder_row] = intruder_mass  # its density may change at any time (the viewer)
+        self.mass[self.intruder_row] = intruder_mass
+        self._add(space, state, box_vy, dt, force)
+
+    def _add(self, space: pymunk.Space, state: np.ndarray, box_vy: float, dt: float, force: np.ndarray) -> None:
         contacts = self._contacts
         contacts.clear()
         pymunk.batch.get_space_arbiters(space, _ARBITER_FIELDS, contacts)
@@ -137,6 +149,12 @@ class WallFriction:
         impulses = np.frombuffer(contacts.float_buf(), dtype=np.float64).reshape(-1, 2)
         add_wall_friction(bodies, impulses, self.keys, self.rows, self.bits, self.coefficient, self.mass, state,
                           float(box_vy), dt, self.load, force)
+
+    def apply_step(self, step: StepState) -> None:
+        self._add(self.space, step.bodies, step.box_vy, step.dt, step.force)
+
+    def intruder_changed(self, mass_kg: float, density_ratio: float) -> None:
+        self.mass[self.intruder_row] = mass_kg
 
     def push_own(self, space: pymunk.Space) -> None:
         """Set :attr:`force` on the space's bodies (when no gas field sets the forces)."""

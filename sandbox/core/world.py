@@ -1,7 +1,10 @@
 """The world: one object that owns the pymunk Space, the box, the beads and the intruder.
 
-Nothing else steps the Space. Everything else (tracker, guards, renderer, video, viewer,
-benchmarks) reads from a :class:`World` through its observation methods.
+Nothing else steps the Space: :meth:`World.step` runs the physics steps through the world's
+:class:`~sandbox.core.pipeline.StepPipeline` (drive → force models → engine → guard), with the force models
+the scene asks for (a gas, the front/back walls). Everything else (tracker, guards, renderer, video, viewer,
+benchmarks) reads from a :class:`World` through its state methods; the bed's measurements (surface, dense
+surface, underside) are :class:`~sandbox.core.probes.BedProbes`.
 
 Frames
 ------
@@ -29,61 +32,13 @@ import pymunk
 import pymunk.batch
 
 from .drive import STANDARD_GRAVITY
-from .gas import NoGas, SolidVelocityProbe, intruder_gas_coefficient, make_gas
+from .gas import NoGas, UniformGas, make_gas
 from .geometry import intruder_start, lattice_pitch, lattice_sites
+from .pipeline import StepPipeline
+from .probes import BedProbes, column_median
 from .scene import Scene
 
-_BODY_FIELDS = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
 _CONTACT_FIELDS = pymunk.batch.ArbiterFields.DISTANCE_1 | pymunk.batch.ArbiterFields.DISTANCE_2
-
-
-def column_median(x: np.ndarray, values: np.ndarray, width_m: float, bead_radius_m: float, lowest: bool) -> float:
-    """Median over columns two bead diameters wide of each column's highest (or lowest) value.
-
-    With bead tops it is the bed's surface, with bead bottoms its underside; a few flying
-    beads move single columns, not the median.
-    """
-    columns = max(1, int(width_m / (4 * bead_radius_m)))
-    col = np.clip((x / width_m * columns).astype(np.intp), 0, columns - 1)
-    extreme = np.full(columns, np.inf if lowest else -np.inf)
-    (np.minimum if lowest else np.maximum).at(extreme, col, values)
-    extreme = extreme[np.isfinite(extreme)]
-    return float(np.median(extreme)) if extreme.size else 0.0
-
-
-def _area_below(level: np.ndarray, centre: np.ndarray, radius: np.ndarray) -> np.ndarray:
-    """Area of each disc below each height (discs along axis 0, levels along axis 1), exactly."""
-    u = np.clip((level[None, :] - centre[:, None]) / radius[:, None], -1.0, 1.0)
-    return radius[:, None] ** 2 * (u * np.sqrt(1.0 - u * u) + np.arcsin(u) + 0.5 * math.pi)
-
-
-def solid_fraction_surface(y: np.ndarray, radii: np.ndarray, width_m: float, threshold: float,
-                           intruder_y: float, intruder_radius: float, bin_m: float, window_bins: int = 5,
-                           depth_m: float = 0.04) -> float:
-    """Height where the bed's solid area fraction (beads over the width not taken by the intruder, in
-    slabs of ``bin_m`` smoothed over ``window_bins``) last exceeds ``threshold``, interpolated.
-
-    A loose, flying top layer then counts as above the bed: a column median of the top beads sits
-    inside it. Searched in the top ``depth_m`` of the beads first (cheap), then over the whole bed.
-    """
-    top = float(np.max(y + radii)) if y.size else 0.0
-    for lower in (max(0.0, top - depth_m), 0.0):
-        edges = np.arange(lower, top + bin_m, bin_m)
-        reach = y + radii > lower
-        beads = np.diff(_area_below(edges, y[reach], radii[reach]), axis=1).sum(axis=0)
-        intruder = np.diff(_area_below(edges, np.array([intruder_y]), np.array([intruder_radius]))[0])
-        kernel = np.ones(window_bins)
-        free = np.convolve(width_m * bin_m - intruder, kernel, "same")
-        fraction = np.convolve(beads, kernel, "same") / np.maximum(free, 1e-12)
-        centres = 0.5 * (edges[1:] + edges[:-1])
-        dense = np.nonzero(fraction >= threshold)[0]
-        if dense.size and (dense[-1] > window_bins or lower == 0.0):
-            j = dense[-1]
-            if j + 1 < fraction.size:
-                t = (fraction[j] - threshold) / max(fraction[j] - fraction[j + 1], 1e-12)
-                return float(centres[j] + t * (centres[j + 1] - centres[j]))
-            return float(centres[j])
-    return 0.0
 
 
 def substeps_for(solver, drive, bead_radius_m: float) -> int:
@@ -144,26 +99,25 @@ class World:
         self._box_body = self._make_box()
         self.bead_radii, self.beads = self._make_beads()
         self.intruder = self._make_intruder()
-        self._body_buffer = pymunk.batch.Buffer()
         self._contact_buffer = pymunk.batch.Buffer()
-        self._bead_rows, self._intruder_row = self._batch_layout()
+        self.bead_rows, self.intruder_row = self._batch_layout()
         self.mean_bead_radius = float(self.bead_radii.mean())
         self.bed_height_m = float("nan")
         self.packing_fraction = float("nan")
         self.bulk_density_kg_m3 = float("nan")
         self.settle_max_speed_m_s = float("nan")
+        self.density_ratio = scene.intruder.density_ratio  # the intruder's mass follows it after settling
         self.gas = NoGas()  # the bed's bulk density picks the gas model's rates: set after settling
         self.wall_friction = None  # the front/back walls' friction (box.front_back_friction): set after settling
-        self._velocity_probe = SolidVelocityProbe(
-            self.space, np.append(self._bead_rows, self._intruder_row),
-            np.append(self.bead_radii, self.scene.intruder.radius_m), self._batch_rows)
-        self._intruder_gas_factor = 0.0
         # the per-step guard: the intruder's centre must stay within the box's outer faces (beyond them it has
         # gone through a wall; a dip into a wall's thickness is the contacts' business, which push it back and
         # the strobe's overlap and escape guards judge); a comparison with NaN is false, so a non-finite
         # state stops it too
         reach = scene.box.wall_thickness_m + scene.guards.escape_tolerance_ratio * self.mean_bead_radius
-        self._inside = (-reach, scene.box.width_m + reach, -reach, scene.box.height_m + reach)
+        inside = (-reach, scene.box.width_m + reach, -reach, scene.box.height_m + reach)
+        self.pipeline = StepPipeline(self.space, self.drive, self.frame, self.physics_dt, self._box_body,
+                                     self.intruder, inside, self.batch_rows, self.gravity)
+        self.probes = BedProbes(self)
         self.halted: dict | None = None  # set when the per-step guard stopped the stepping
         if settle:
             self.settle()
@@ -249,8 +203,8 @@ class World:
         pymunk.batch.get_space_bodies(self.space, pymunk.batch.BodyFields.BODY_ID, buf)
         ids = np.frombuffer(buf.int_buf(), dtype=np.uint64).copy()
         row_of = {int(body_id): row for row, body_id in enumerate(ids)}
-        self._batch_rows = len(ids)
-        self._batch_ids = ids  # each row's body id (the wall friction maps contacts to rows with it)
+        self.batch_rows = len(ids)
+        self.batch_ids = ids  # each row's body id (the wall friction maps contacts to rows with it)
         beads = np.array([row_of[b.id] for b in self.beads], dtype=np.intp)
         return beads, row_of[self.intruder.id]
 
@@ -263,16 +217,40 @@ class World:
             self.space.step(self.physics_dt)
         positions, velocities = self.bead_state()
         self.settle_max_speed_m_s = float(np.sqrt((velocities**2).sum(axis=1)).max()) if len(velocities) else 0.0
-        self.bed_height_m = self.surface_height(positions)
+        self.bed_height_m = column_median(positions[:, 0], positions[:, 1] + self.bead_radii, self.scene.box.width_m,
+                                          self.scene.beads.radius_m, lowest=False)
         bead_area = float(np.sum(math.pi * self.bead_radii**2))
         intruder_area = math.pi * self.scene.intruder.radius_m**2
         bed_area = self.scene.box.width_m * self.bed_height_m - intruder_area
         self.packing_fraction = bead_area / bed_area
         self.bulk_density_kg_m3 = self.scene.beads.density_kg_m3 * self.packing_fraction
-        self.gas = self._make_gas()
         self.wall_friction = self._make_wall_friction()
+        self.set_gas(self._make_gas())
         self.set_density_ratio(self.scene.intruder.density_ratio)
         self.step_count = 0
+
+    def set_gas(self, gas) -> None:
+        """Use ``gas`` (a model of :mod:`sandbox.core.gas` or a :class:`GasField`) and rebuild the step's force
+        models: the gas first, then the walls. Vacuum without walls runs none."""
+        self.gas = gas
+        models = []
+        if gas.name == "field":
+            models.append(gas)
+        elif gas.name != "none":
+            volume = math.pi * self.scene.intruder.radius_m**2 * self.scene.box.depth_m
+            models.append(UniformGas(gas, self.space, np.append(self.bead_rows, self.intruder_row),
+                                     np.append(self.bead_radii, self.scene.intruder.radius_m), self.batch_rows,
+                                     self.intruder_row, self.bulk_density_kg_m3, volume, self.physics_dt))
+        if self.wall_friction is not None:
+            models.append(self.wall_friction)
+        self.pipeline.set_models(models)
+        for model in models:
+            model.intruder_changed(self.intruder.mass, self.density_ratio)
+
+    @property
+    def force_models(self) -> tuple:
+        """The force models each physics step runs, in order (empty: vacuum without walls)."""
+        return self.pipeline.models
 
     def _make_gas(self):
         spec = self.scene.gas
@@ -285,7 +263,7 @@ class World:
                         bead_radius_m=self.scene.beads.radius_m, bead_radii=self.bead_radii,
                         bead_density_kg_m3=self.scene.beads.density_kg_m3, packing_fraction=self.packing_fraction,
                         intruder_radius_m=self.scene.intruder.radius_m, dt_s=self.physics_dt,
-                        bead_rows=self._bead_rows, intruder_row=self._intruder_row, batch_rows=self._batch_rows)
+                        bead_rows=self.bead_rows, intruder_row=self.intruder_row, batch_rows=self.batch_rows)
 
     def _make_wall_friction(self):
         """The front/back walls' friction, or None for a pure 2D bed (it acts from the first shaking step:
@@ -295,11 +273,11 @@ class World:
             return None
         from .wall_friction import WallFriction
 
-        rows = np.append(self._bead_rows, self._intruder_row)
+        rows = np.append(self.bead_rows, self.intruder_row)
         radii = np.append(self.bead_radii, self.scene.intruder.radius_m)
         masses = np.array([body.mass for body in self.beads] + [self.intruder.mass])
-        return WallFriction(self._batch_ids, mu_k=box.front_back_friction, cell_thickness_m=box.cell_thickness_m,
-                            rows=rows, radii=radii, masses=masses, intruder_row=self._intruder_row)
+        return WallFriction(self.batch_ids, mu_k=box.front_back_friction, cell_thickness_m=box.cell_thickness_m,
+                            rows=rows, radii=radii, masses=masses, intruder_row=self.intruder_row, space=self.space)
 
     def set_density_ratio(self, density_ratio: float) -> None:
         """Give the intruder density ``density_ratio · ρm`` (allowed at any time, e.g. live in the viewer)."""
@@ -310,14 +288,8 @@ class World:
         self.intruder.mass = mass
         self.intruder.moment = pymunk.moment_for_circle(mass, 0, radius)
         self.density_ratio = density_ratio
-        # the gas's correction force on the intruder per unit bed acceleration: (ρm − ρi) V_i, with the
-        # intruder's own drag implicit for the Darcy gas (see sandbox/core/gas.py), so a light one stays stable
-        volume = math.pi * radius**2 * self.scene.box.depth_m
-        stiffness = 0.0
-        if self.gas.name == "darcy":
-            weight = float(self._velocity_probe.weights[self._intruder_row])
-            stiffness = self.gas.rate_per_s / density_ratio * weight * self.physics_dt
-        self._intruder_gas_factor = intruder_gas_coefficient(self.bulk_density_kg_m3, density_ratio, volume, stiffness)
+        for model in self.pipeline.models:
+            model.intruder_changed(mass, density_ratio)
 
     def set_gamma(self, gamma: float) -> None:
         """Change the drive's Γ (same waveform and frequency); the phase carries on from the step count."""
@@ -326,6 +298,7 @@ class World:
         s = self.scene.shaking
         amplitude = amplitude_for_gamma(s.waveform, gamma, s.frequency_hz, s.tap_duration_s)
         self.drive = Drive(s.waveform, s.frequency_hz, amplitude, s.tap_duration_s)
+        self.pipeline.drive = self.drive
 
     # ------------------------------------------------------------------ stepping
     @property
@@ -333,8 +306,8 @@ class World:
         return self.step_count * self.dt
 
     def step(self, steps: int = 1) -> None:
-        """Advance ``steps`` scene steps (each ``substeps`` physics steps). The drive is evaluated
-        from the integer physics-step count, never from an accumulated time.
+        """Advance ``steps`` scene steps (each ``substeps`` physics steps through :attr:`pipeline`). The drive is
+        evaluated from the integer physics-step count, never from an accumulated time.
 
         After every physics step the intruder's centre is checked (finite, within the box's outer faces):
         when it is not, stepping stops there and :attr:`halted` says where and when (the experiment's guards then
@@ -344,12 +317,7 @@ class World:
             return
         first = self.step_count * self.substeps
         count = steps * self.substeps
-        if self.gas.name == "field":
-            done = self._physics_steps_with_field(first, count)
-        elif self.gas.name != "none" or self.wall_friction is not None:
-            done = self._physics_steps_with_gas(first, count)
-        else:
-            done = self._physics_steps(first, count)
+        done = self.pipeline.run(first, count)
         if done < count:
             self.step_count += -(-done // self.substeps)
             x, y = self.intruder.position
@@ -359,107 +327,6 @@ class World:
                            "intruder_vy_m_s": vy - self.box_velocity_m_s()}
             return
         self.step_count += steps
-
-    def _outside(self, y_box: float) -> bool:
-        """True when the intruder's centre is not inside the box (or not finite). ``y_box``: the box's height."""
-        x, y = self.intruder.position
-        x0, x1, y0, y1 = self._inside
-        return not (x0 < x < x1 and y0 < y - y_box < y1)
-
-    def _physics_steps(self, first: int, count: int) -> int:
-        """Returns the physics steps taken: ``count``, or fewer when the intruder left the box."""
-        space_step = self.space.step
-        dt = self.physics_dt
-        outside = self._outside
-        if self.frame == "container":
-            apparent_gravity = self.drive.apparent_gravity_at
-            space = self.space
-            for n in range(first, first + count):
-                # midpoint of the step: second-order accurate velocity for a time-varying g
-                space.gravity = (0.0, apparent_gravity((n + 0.5) * dt))
-                space_step(dt)
-                if outside(0.0):
-                    return n - first + 1
-        else:
-            box = self._box_body
-            displacement = self.drive.displacement_at
-            y_next = displacement(first * dt)
-            for n in range(first, first + count):
-                y_now, y_next = y_next, displacement((n + 1) * dt)
-                box.position = (0.0, y_now)
-                box.velocity = (0.0, (y_next - y_now) / dt)
-                space_step(dt)
-                if outside(y_next):
-                    return n - first + 1
-        return count
-
-    def _physics_steps_with_gas(self, first: int, count: int) -> int:
-        """As :meth:`_physics_steps`, plus the gas (the bed's acceleration rides on gravity, the intruder gets its
-        correction) and the front/back walls' friction (vacuum with friction comes here too)."""
-        space, dt, gas, intruder = self.space, self.physics_dt, self.gas, self.intruder
-        friction = self.wall_friction
-        apparent_gravity = self.drive.apparent_gravity_at
-        displacement = self.drive.displacement_at
-        probe = self._velocity_probe.mean_vertical_velocity if gas.needs_state else None
-        factor = self._intruder_gas_factor
-        outside = self._outside
-        lab = self.frame == "lab"
-        box = self._box_body
-        y_next = displacement(first * dt) if lab else 0.0
-        for n in range(first, first + count):
-            g_eff = apparent_gravity((n + 0.5) * dt)
-            if lab:
-                y_now, y_next = y_next, displacement((n + 1) * dt)
-                box_velocity = (y_next - y_now) / dt
-                box.position = (0.0, y_now)
-                box.velocity = (0.0, box_velocity)
-            else:
-                box_velocity = 0.0
-            relative = probe() - box_velocity if probe is not None else 0.0
-            if not -1e30 < relative < 1e30:  # a disc went non-finite: stop before the spatial hash sees it
-                return n - first
-            bed_acceleration = gas.bed_acceleration(g_eff, relative)
-            space.gravity = (0.0, (-self.gravity if lab else g_eff) + bed_acceleration)
-            if friction is None:
-                intruder.force = (0.0, factor * bed_acceleration)
-            else:
-                force = friction.force
-                force[:] = 0.0
-                force[self._intruder_row, 1] = factor * bed_acceleration
-                friction.add(space, self._read_bodies(), box_velocity, intruder.mass, dt, force)
-                friction.push_own(space)
-            space.step(dt)
-            if outside(y_next):
-                return n - first + 1
-        return count
-
-    def _physics_steps_with_field(self, first: int, count: int) -> int:
-        """As :meth:`_physics_steps`, with the resolved gas field setting every body's force each step."""
-        space, dt, gas, intruder = self.space, self.physics_dt, self.gas, self.intruder
-        friction = self.wall_friction
-        lab = self.frame == "lab"
-        apparent_gravity = self.drive.apparent_gravity_at
-        displacement = self.drive.displacement_at
-        box = self._box_body
-        y_next = displacement(first * dt) if lab else 0.0
-        y_now = box_velocity = 0.0
-        for n in range(first, first + count):
-            if lab:
-                y_now, y_next = y_next, displacement((n + 1) * dt)
-                box_velocity = (y_next - y_now) / dt
-                box.position = (0.0, y_now)
-                box.velocity = (0.0, box_velocity)
-            else:
-                space.gravity = (0.0, apparent_gravity((n + 0.5) * dt))
-            state = self._read_bodies()
-            gas.apply(state, y_now, box_velocity, intruder.mass)
-            if friction is not None:
-                friction.add(space, state, box_velocity, intruder.mass, dt, gas.force)
-            gas.push(space)
-            space.step(dt)
-            if self._outside(y_next):
-                return n - first + 1
-        return count
 
     # ------------------------------------------------------------------ observation
     def box_offset_m(self, t: float | None = None) -> float:
@@ -475,9 +342,9 @@ class World:
 
     def bead_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Bead positions and velocities, each (N, 2), in the container frame (one batch read)."""
-        state = self._read_bodies()
-        pos = state[self._bead_rows, 0:2].copy()
-        vel = state[self._bead_rows, 2:4].copy()
+        state = self.read_bodies()
+        pos = state[self.bead_rows, 0:2].copy()
+        vel = state[self.bead_rows, 2:4].copy()
         if self.frame == "lab":
             pos[:, 1] -= self.box_offset_m()
             vel[:, 1] -= self.box_velocity_m_s()
@@ -485,8 +352,8 @@ class World:
 
     def all_state(self) -> tuple[np.ndarray, np.ndarray]:
         """Positions and velocities of every disc, beads then intruder last, container frame."""
-        state = self._read_bodies()
-        rows = np.append(self._bead_rows, self._intruder_row)
+        state = self.read_bodies()
+        rows = np.append(self.bead_rows, self.intruder_row)
         pos = state[rows, 0:2].copy()
         vel = state[rows, 2:4].copy()
         if self.frame == "lab":
@@ -494,44 +361,15 @@ class World:
             vel[:, 1] -= self.box_velocity_m_s()
         return pos, vel
 
-    def _read_bodies(self) -> np.ndarray:
-        buf = self._body_buffer
-        buf.clear()
-        pymunk.batch.get_space_bodies(self.space, _BODY_FIELDS, buf)
-        return np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(self._batch_rows, 4)
+    def read_bodies(self) -> np.ndarray:
+        """Every non-static body's x, y, vx, vy (rows in pymunk's order: :attr:`bead_rows`, :attr:`intruder_row`;
+        lab frame). A view of the pipeline's buffer: valid until the next read or step."""
+        return self.pipeline.read_bodies()
 
     def intruder_position(self) -> tuple[float, float]:
         """Intruder centre (m) in the container frame."""
         p = self.intruder.position
         return p.x, p.y - self.box_offset_m()
-
-    def surface_height(self, positions: np.ndarray | None = None) -> float:
-        """Bed surface height (m): median over columns two bead diameters wide of the highest bead top."""
-        if positions is None:
-            positions, _ = self.bead_state()
-        return column_median(positions[:, 0], positions[:, 1] + self.bead_radii, self.scene.box.width_m,
-                             self.scene.beads.radius_m, lowest=False)
-
-    def dense_surface_height(self, positions: np.ndarray | None = None) -> float:
-        """The bed's surface from its solid fraction (m): where it drops below half the settled value.
-
-        ``positions``: every disc, intruder last (as :meth:`all_state` gives them).
-        """
-        if positions is None:
-            positions, _ = self.all_state()
-        return solid_fraction_surface(positions[:-1, 1], self.bead_radii, self.scene.box.width_m,
-                                      0.5 * self.packing_fraction, float(positions[-1, 1]),
-                                      self.scene.intruder.radius_m, 0.4 * self.mean_bead_radius)
-
-    def base_height(self, positions: np.ndarray | None = None) -> float:
-        """Height of the bed's underside (m): like :meth:`surface_height` with each column's lowest bead bottom.
-
-        0 while the bed rests on the floor; the gap beneath it while it flies.
-        """
-        if positions is None:
-            positions, _ = self.bead_state()
-        return column_median(positions[:, 0], positions[:, 1] - self.bead_radii, self.scene.box.width_m,
-                             self.scene.beads.radius_m, lowest=True)
 
     def max_penetration_m(self) -> float:
         """Deepest contact penetration (m) among the contacts pymunk holds now (0 when none)."""

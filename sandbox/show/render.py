@@ -115,7 +115,7 @@ class Renderer:
 
     def _assign_bands(self) -> None:
         positions, _ = self.world.bead_state()
-        top = max(self.world.surface_height(positions), 1e-9)
+        top = max(self.world.probes.surface_height(positions), 1e-9)
         self.bands = np.clip((positions[:, 1] / top * BANDS).astype(int), 0, BANDS - 1)
         radius_keys = np.round(self.world.bead_radii * self.scale * 4).astype(int)  # quarter-pixel bins
         sprites: dict[tuple[int, int], pygame.Surface] = {}

@@ -22,9 +22,10 @@ import math
 import numpy as np
 
 from ...core.gas import intruder_correction_force, make_gas
+from ...core.probes import column_median
 from ...core.scene import Scene
 from ...core.tracker import IntruderTracker
-from ...core.world import World, column_median
+from ...core.world import World
 
 
 def _run_fields(summary: dict) -> dict:

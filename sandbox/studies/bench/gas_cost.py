@@ -36,7 +36,7 @@ wall = time.perf_counter() - start
 split = {}
 gas = world.gas
 if gas.name == "field":
-    state = world._read_bodies()
+    state = world.read_bodies()
     n = 500
     t = time.perf_counter()
     for _ in range(n):
@@ -44,7 +44,7 @@ if gas.name == "field":
     split["update_us"] = (time.perf_counter() - t) / n * 1e6
     t = time.perf_counter()
     for _ in range(n):
-        world._read_bodies()
+        world.read_bodies()
         gas.push(world.space)
     split["batch_read_write_us"] = (time.perf_counter() - t) / n * 1e6
     split["grid"] = f"{gas.nx}x{gas.ny}"

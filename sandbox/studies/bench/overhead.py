@@ -10,6 +10,8 @@ import statistics
 import time
 from pathlib import Path
 
+import numpy as np
+
 from .runner import median_time
 
 NAME = "overhead"
@@ -57,7 +59,10 @@ def run(quick: bool, out: Path) -> dict:
             bare_times.append(bare_loop())
     ratio = statistics.median(sandbox_times) / statistics.median(bare_times)
     same = world.intruder.position == bare_world.intruder.position
-    probe = world._velocity_probe.mean_vertical_velocity
+    from ...core.gas import SolidVelocityProbe
+
+    probe = SolidVelocityProbe(world.space, np.append(world.bead_rows, world.intruder_row),
+                               np.append(world.bead_radii, scene.intruder.radius_m), world.batch_rows).mean_vertical_velocity
     probe_s = median_time(lambda: [probe() for _ in range(1000)], 3)[0] / 1000
     bare_step = statistics.median(bare_times) / steps
     return {"scene": scene.name, "beads": len(world.beads), "steps_per_repeat": steps, "repeats": repeats,
