@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from sandbox.core.scene import Tracker
-from sandbox.core.tracker import IntruderTracker, direction, fit_velocity
+from sandbox.core.tracker import IntruderTracker, direction, fit_velocity, velocity_profile
 
 
 def test_noise_free_line_gives_its_slope_exactly():
@@ -122,3 +122,29 @@ def test_a_run_below_gamma_one_is_still():
 
     summary = Experiment(load_scene("smoke", {"shaking.gamma": 0.9, "duration_s": 3.0})).run()
     assert summary["direction"] == "still"
+
+
+def test_the_depth_profile_tells_an_accelerating_transit_from_a_straight_one():
+    # one sample per 11.7 Hz cycle over a 9 cm rise, with strobe jitter of a tenth of a millimetre
+    rng = np.random.default_rng(4)
+    t = np.arange(60) / 11.7
+    jitter = 1e-4 * rng.standard_normal(t.size)
+    straight = velocity_profile(t, 0.01 + 0.09 * t / t[-1] + jitter)
+    assert straight.top_over_bottom == pytest.approx(1.0, abs=0.1)
+    assert straight.line_r2 > 0.99
+    speed = 0.09 / t[-1]
+    assert straight.bottom_m_s == pytest.approx(speed, rel=0.1) and straight.top_m_s == pytest.approx(speed, rel=0.1)
+    # the sandbox's old deep start: slow out of the bottom, fast through the top (y grows like t^3)
+    accelerating = velocity_profile(t, 0.01 + 0.09 * (t / t[-1]) ** 3 + jitter)
+    assert accelerating.top_over_bottom > 3
+    assert accelerating.line_r2 < 0.9
+    # a sinking one that slows down deep: its bottom band is the slow one, whichever way it goes
+    sinking = velocity_profile(t, 0.10 - 0.09 * np.sqrt(t / t[-1]) + jitter)
+    assert sinking.top_m_s < sinking.bottom_m_s < 0 and sinking.top_over_bottom > 3
+
+
+def test_a_transit_too_short_for_bands_has_no_band_velocities():
+    profile = velocity_profile([0.0, 0.1, 0.2, 0.3], [0.0, 0.01, 0.02, 0.03])
+    assert profile.bottom_m_s is None and profile.top_over_bottom is None
+    assert profile.line_r2 == pytest.approx(1.0)
+    assert velocity_profile([0.0, 0.1], [0.0, 0.1]).line_r2 is None

@@ -154,6 +154,7 @@ class Experiment:
         """The run's results (so far), every velocity in mm/s, with its trajectory."""
         scene, world = self.scene, self.world
         estimate = self.tracker.estimate()
+        profile = self.tracker.profile()
         prediction = self.model_prediction()
         wall = self.build_wall_time_s + self.shake_wall_time_s
         sim_time = world.time_s
@@ -179,6 +180,11 @@ class Experiment:
             direction=direction(estimate, self.stop_reason, gamma=world.drive.gamma,
                                 displacement_m=self._displacement_m(), still_below_m=world.mean_bead_radius),
             transit_velocity_mm_s=mm(self.tracker.transit_velocity()),
+            velocity_bottom_mm_s=mm(profile.bottom_m_s),
+            velocity_middle_mm_s=mm(profile.middle_m_s),
+            velocity_top_mm_s=mm(profile.top_m_s),
+            velocity_top_over_bottom=profile.top_over_bottom,
+            transit_line_r2=profile.line_r2,
             samples_used=estimate.samples if estimate else int(sum(self.tracker.in_window)),
             samples=len(self.tracker.times),
             model_velocity_mm_s=prediction.velocity_mm_s,

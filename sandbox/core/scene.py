@@ -126,6 +126,12 @@ class Box:
     cell_thickness_m: float = param(0.027, POSITIVE,
                                     "the real cell's thickness between those walls (the paper's 2.7 cm); "
                                     "with front_back_friction, sets the friction's strength (screening length D/(2μ_w·K))")
+    front_back_static: bool = param(False, Check("bool"),
+                                    "the walls also hold a body at rest against its apparent weight, up to the Coulomb "
+                                    "limit (friction against the slide the step is about to start; false: kinetic only)")
+    front_back_load: str = param("contacts", Check("str", choices=("contacts", "janssen")),
+                                 "the walls' normal load: contacts (a body's in-plane contact load) or janssen (that "
+                                 "load times Janssen's saturation λ(1 − e^(−z/λ))/z at its depth z below the surface)")
 
 
 @dataclass(frozen=True)
@@ -308,9 +314,14 @@ class Scene:
     def content_hash(self) -> str:
         """SHA-256 (first 16 hex digits) of the resolved fields: equal hashes, equal physics."""
         fields = self.to_dict()
-        if not fields["box"]["front_back_friction"]:  # off, the cell's thickness changes nothing: hashes of
+        box = fields["box"]
+        if not box["front_back_friction"]:  # off, the cell's thickness changes nothing: hashes of
             for key in ("front_back_friction", "cell_thickness_m"):  # results made before these fields stay valid
-                del fields["box"][key]
+                del box[key]
+        # the wall model's options, at their defaults (or with the walls off), leave earlier results' hashes valid
+        for key, default in (("front_back_static", False), ("front_back_load", "contacts")):
+            if box[key] == default or "front_back_friction" not in box:
+                del box[key]
         blob = json.dumps(fields, sort_keys=True, separators=(",", ":"))
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 

@@ -111,6 +111,17 @@ class RunSummary:
     transit_velocity_mm_s: float | None = _doc(
         "(last − first strobe height) / time between them: the whole run's mean, a rough figure for runs too short "
         "for a fit (a heavy intruder at Γ = 10 crosses the bed in half a second)")
+    velocity_bottom_mm_s: float | None = _doc(
+        "the first transit's local velocity in the bottom third of the heights it covered (least squares over its "
+        "samples there; `null` with fewer than 3): with `velocity_middle_mm_s` and `velocity_top_mm_s`, its depth "
+        "profile")
+    velocity_middle_mm_s: float | None = _doc("the same in the middle third")
+    velocity_top_mm_s: float | None = _doc("the same in the top third")
+    velocity_top_over_bottom: float | None = _doc(
+        "`velocity_top_mm_s` / `velocity_bottom_mm_s`: 1 for the paper's constant speed, > 1 faster near the "
+        "surface (either way the intruder goes)")
+    transit_line_r2: float | None = _doc("R² of one straight line through the first transit's samples (the fit of "
+                                         "`velocity_mm_s`): 1 for constant speed")
     samples_used: int = _doc("strobe samples of the first transit inside the bed (those the fit uses)")
     samples: int = _doc("strobe samples in all (one per drive cycle)")
     model_velocity_mm_s: float = _doc("the paper's closed form F(ρi/ρm − 1) at the scene's Γ and `model.nu0_per_s`")
@@ -188,7 +199,8 @@ RESULTS_COLUMNS: tuple[str, ...] = (
     "velocity_mm_s", "velocity_se_mm_s", "velocity_ci95_mm_s", "direction", "model_velocity_mm_s",
     "model_integrated_velocity_mm_s", "gamma", "frequency_hz", "stop_reason", "samples_used", "sim_time_s",
     "wall_time_s", "realtime_factor", "steps", "beads", "escaped", "max_overlap_ratio", "packing_fraction",
-    "bulk_density_kg_m3", "trajectory_sha256",
+    "bulk_density_kg_m3", "trajectory_sha256", "velocity_bottom_mm_s", "velocity_middle_mm_s", "velocity_top_mm_s",
+    "velocity_top_over_bottom", "transit_line_r2",
 )
 _unknown = set(RESULTS_COLUMNS) - set(SUMMARY_FIELDS)
 if _unknown:  # a real check, not an assert: it must hold under python -O too

@@ -91,6 +91,55 @@ def fit_velocity(t, y, lag: int | None = None) -> VelocityEstimate:
     return VelocityEstimate(slope, se, ci, n, lag, float(t[0]), float(t[-1]))
 
 
+@dataclass(frozen=True)
+class VelocityProfile:
+    """How constant the speed was over a transit: the local velocity (m/s) in its bottom, middle and top third of
+    height, and the R² of one straight line through it (1: the paper's constant speed).
+
+    A band with fewer than 3 samples (a transit of a few cycles) has no velocity (None).
+    """
+
+    bottom_m_s: float | None
+    middle_m_s: float | None
+    top_m_s: float | None
+    line_r2: float | None
+
+    @property
+    def top_over_bottom(self) -> float | None:
+        """The top third's velocity over the bottom third's: 1 for constant speed, > 1 faster near the surface."""
+        if self.top_m_s is None or self.bottom_m_s is None or self.bottom_m_s == 0.0:
+            return None
+        return self.top_m_s / self.bottom_m_s
+
+
+def velocity_profile(t, y, bands: int = 3) -> VelocityProfile:
+    """Least-squares slopes of y(t) within each of ``bands`` equal bands of height (bottom first) over the heights
+    the samples cover, and the R² of one line through all of them.
+
+    The bands are bands of *height*, not of time: an intruder that crawls out of the deep bed and races through the
+    top shows it as a slow bottom band and a fast top band, whichever way it goes.
+    """
+    t = np.asarray(t, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if t.size < 3:
+        return VelocityProfile(None, None, None, None)
+    slope, intercept = np.polyfit(t, y, 1)
+    spread = float(((y - y.mean()) ** 2).sum())
+    residual = y - (slope * t + intercept)
+    r2 = 1.0 - float(residual @ residual) / spread if spread > 0 else None
+    low, high = float(y.min()), float(y.max())
+    edges = low + (high - low) * np.arange(bands + 1) / bands
+    band = np.clip(np.searchsorted(edges, y, side="right") - 1, 0, bands - 1)
+    velocities: list[float | None] = []
+    for k in range(bands):
+        tk = t[band == k]
+        if tk.size < 3 or np.ptp(tk) == 0.0:
+            velocities.append(None)
+            continue
+        velocities.append(float(np.polyfit(tk, y[band == k], 1)[0]))
+    return VelocityProfile(velocities[0], velocities[1], velocities[-1], r2)
+
+
 class IntruderTracker:
     """Collects strobe samples, decides when the answer is known, and fits the velocity."""
 
@@ -169,6 +218,10 @@ class IntruderTracker:
         if t.size < self.settings.min_samples:
             return None
         return fit_velocity(t, y)
+
+    def profile(self) -> VelocityProfile:
+        """The first transit's depth profile (:func:`velocity_profile` of its in-bed samples)."""
+        return velocity_profile(*self.window_samples())
 
     def transit_velocity(self) -> float | None:
         """(last − first strobe height)/(time between them) in m/s: the whole run's mean, in or out of the bed."""

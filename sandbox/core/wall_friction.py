@@ -72,13 +72,11 @@ def _row_of(key, keys, rows, bits):
 
 
 @njit(cache=True)
-def add_wall_friction(bodies, impulses, keys, rows, bits, coefficient, mass, state, box_vy, dt, load, force):
-    """Add the front/back wall friction of every row to ``force`` (rows, 2).
+def contact_loads(bodies, impulses, keys, rows, bits, dt, load):
+    """Each row's in-plane contact load in the last step, in units of 2^-40 N, into ``load`` (int64, rows).
 
-    ``bodies``/``impulses``: each contact's two body ids and total impulse in the last step;
-    ``keys``/``rows``/``bits``: the id → row table (:func:`build_row_table`);
-    ``state``: rows of x, y, vx, vy; ``box_vy``: the walls' velocity (lab frame; 0 in the box's);
-    ``load``: int64 scratch (rows), left holding each row's contact load in units of 2^-40 N.
+    ``bodies``/``impulses``: each contact's two body ids and total impulse; ``keys``/``rows``/``bits``: the id → row
+    table (:func:`build_row_table`).
     """
     load[:] = 0
     for k in range(bodies.shape[0]):
@@ -92,18 +90,72 @@ def add_wall_friction(bodies, impulses, keys, rows, bits, coefficient, mass, sta
             row = _row_of(bodies[k, side], keys, rows, bits)
             if row >= 0:
                 load[row] += f
+
+
+@njit(cache=True)
+def bed_surface(state, bead_rows, bead_radii, box_x0, width, columns):
+    """The bed's surface (m, the state's frame): median over ``columns`` columns of the highest bead top."""
+    top = np.full(columns, -np.inf)
+    for j in range(bead_rows.shape[0]):
+        r = bead_rows[j]
+        c = int((state[r, 0] - box_x0) / width * columns)
+        c = min(max(c, 0), columns - 1)
+        h = state[r, 1] + bead_radii[j]
+        if h > top[c]:
+            top[c] = h
+    filled = top[np.isfinite(top)]
+    return np.median(filled) if filled.size else 0.0
+
+
+@njit(cache=True)
+def janssen_factor(depth, screening_length):
+    """Janssen's stress over the hydrostatic one at ``depth`` below the surface: (λ/z)(1 − e^(−z/λ)); 1 above it."""
+    if not depth > 0.0:
+        return 1.0
+    x = depth / screening_length
+    return -math.expm1(-x) / x
+
+
+@njit(cache=True)
+def add_wall_forces(load, coefficient, mass, state, box_vy, g_eff, dt, static, surface, screening_length, force):
+    """Add the front/back wall friction of every row to ``force`` (rows, 2), from each row's contact ``load``.
+
+    ``static``: the friction opposes the slide the body is about to make, its velocity relative to the box plus what
+    the apparent gravity ``g_eff`` and the forces already in ``force`` add over the step, so a body at rest is held
+    against its own apparent weight up to the Coulomb limit; otherwise (kinetic) only its velocity. Either way the
+    friction never exceeds what stops that slide within the step. ``screening_length`` > 0: the normal load is the
+    contact load times :func:`janssen_factor` at the row's depth below ``surface``.
+    """
     for r in range(state.shape[0]):
         c = coefficient[r]
         if c == 0.0 or load[r] == 0:
             continue
+        m = mass[r]
         vx = state[r, 2]
         vy = state[r, 3] - box_vy
+        if static:
+            vx += force[r, 0] / m * dt
+            vy += (g_eff + force[r, 1] / m) * dt
         speed = math.hypot(vx, vy)
         if not speed > 0.0:  # at rest, or non-finite (the guards report that)
             continue
-        magnitude = min(c * (load[r] / _FIXED), mass[r] * speed / dt)
+        limit = c * (load[r] / _FIXED)
+        if screening_length > 0.0:
+            limit *= janssen_factor(surface - state[r, 1], screening_length)
+        magnitude = min(limit, m * speed / dt)
         force[r, 0] -= magnitude * vx / speed
         force[r, 1] -= magnitude * vy / speed
+
+
+@njit(cache=True)
+def add_wall_friction(bodies, impulses, keys, rows, bits, coefficient, mass, state, box_vy, dt, load, force):
+    """The kinetic friction with the contact load: :func:`contact_loads` then :func:`add_wall_forces`.
+
+    ``state``: rows of x, y, vx, vy; ``box_vy``: the walls' velocity (lab frame; 0 in the box's); ``load``: int64
+    scratch (rows), left holding each row's contact load in units of 2^-40 N.
+    """
+    contact_loads(bodies, impulses, keys, rows, bits, dt, load)
+    add_wall_forces(load, coefficient, mass, state, box_vy, 0.0, dt, False, 0.0, 0.0, force)
 
 
 class WallFriction(ForceModel):
@@ -115,11 +167,21 @@ class WallFriction(ForceModel):
     adds_forces = True
 
     def __init__(self, ids: np.ndarray, *, mu_k: float, cell_thickness_m: float, rows: np.ndarray,
-                 radii: np.ndarray, masses: np.ndarray, intruder_row: int, space: pymunk.Space | None = None):
+                 radii: np.ndarray, masses: np.ndarray, intruder_row: int, space: pymunk.Space | None = None,
+                 static: bool = False, load: str = "contacts", width_m: float = 0.0):
         """``ids``: the body id of every ``pymunk.batch`` row (the world's layout); ``rows``, ``radii``,
-        ``masses``: the beads' and the intruder's rows and sizes; ``space``: the one :meth:`apply_step` reads
-        the contacts of."""
+        ``masses``: the beads' and the intruder's rows and sizes (intruder last); ``space``: the one
+        :meth:`apply_step` reads the contacts of; ``static``, ``load``: ``box.front_back_static`` and
+        ``box.front_back_load``; ``width_m``: the box's inner width (for the bed's surface, ``load="janssen"``)."""
         self.space = space
+        self.static = bool(static)
+        # Janssen's screening length D/(2 μ_w K), the depth over which the walls take up the bed's weight
+        self.screening_length_m = cell_thickness_m / (2.0 * mu_k) if load == "janssen" and mu_k > 0 else 0.0
+        self.width_m = width_m
+        self.bead_rows = np.ascontiguousarray(np.asarray(rows)[:-1], dtype=np.int64)
+        self.bead_radii = np.ascontiguousarray(np.asarray(radii)[:-1], dtype=np.float64)
+        mean_diameter = 2.0 * float(self.bead_radii.mean()) if self.bead_radii.size else 1.0
+        self.columns = max(1, int(width_m / (2.0 * mean_diameter)))  # two bead diameters, as the tracker's
         ids = np.ascontiguousarray(ids, dtype=np.uint64)
         batch_rows = ids.size
         self.bits = max(4, int(math.ceil(math.log2(4 * max(1, ids.size)))))  # a quarter full at most
@@ -137,21 +199,26 @@ class WallFriction(ForceModel):
 
     def add(self, space: pymunk.Space, state: np.ndarray, box_vy: float, intruder_mass: float, dt: float,
             force: np.ndarray) -> None:
-        """Add the friction to ``force`` (rows, 2) from the last step's contacts and ``state`` (rows, 4)."""
+        """Add the friction to ``force`` (rows, 2) from the last step's contacts and ``state`` (rows, 4)
+        (``static`` walls take the apparent gravity as 0 here: :meth:`apply_step` passes the step's)."""
         self.mass[self.intruder_row] = intruder_mass
         self._add(space, state, box_vy, dt, force)
 
-    def _add(self, space: pymunk.Space, state: np.ndarray, box_vy: float, dt: float, force: np.ndarray) -> None:
+    def _add(self, space: pymunk.Space, state: np.ndarray, box_vy: float, dt: float, force: np.ndarray,
+             g_eff: float = 0.0) -> None:
         contacts = self._contacts
         contacts.clear()
         pymunk.batch.get_space_arbiters(space, _ARBITER_FIELDS, contacts)
         bodies = np.frombuffer(contacts.int_buf(), dtype=np.uint64).reshape(-1, 2)
         impulses = np.frombuffer(contacts.float_buf(), dtype=np.float64).reshape(-1, 2)
-        add_wall_friction(bodies, impulses, self.keys, self.rows, self.bits, self.coefficient, self.mass, state,
-                          float(box_vy), dt, self.load, force)
+        contact_loads(bodies, impulses, self.keys, self.rows, self.bits, dt, self.load)
+        surface = (bed_surface(state, self.bead_rows, self.bead_radii, 0.0, self.width_m, self.columns)
+                   if self.screening_length_m > 0.0 else 0.0)
+        add_wall_forces(self.load, self.coefficient, self.mass, state, float(box_vy), float(g_eff), dt, self.static,
+                        surface, self.screening_length_m, force)
 
     def apply_step(self, step: StepState) -> None:
-        self._add(self.space, step.bodies, step.box_vy, step.dt, step.force)
+        self._add(self.space, step.bodies, step.box_vy, step.dt, step.force, step.g_eff)
 
     def intruder_changed(self, mass_kg: float, density_ratio: float) -> None:
         self.mass[self.intruder_row] = mass_kg

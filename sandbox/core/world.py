@@ -277,7 +277,8 @@ class World:
         radii = np.append(self.bead_radii, self.scene.intruder.radius_m)
         masses = np.array([body.mass for body in self.beads] + [self.intruder.mass])
         return WallFriction(self.batch_ids, mu_k=box.front_back_friction, cell_thickness_m=box.cell_thickness_m,
-                            rows=rows, radii=radii, masses=masses, intruder_row=self.intruder_row, space=self.space)
+                            rows=rows, radii=radii, masses=masses, intruder_row=self.intruder_row, space=self.space,
+                            static=box.front_back_static, load=box.front_back_load, width_m=box.width_m)
 
     def set_density_ratio(self, density_ratio: float) -> None:
         """Give the intruder density ``density_ratio · ρm`` (allowed at any time, e.g. live in the viewer)."""
