@@ -10,6 +10,8 @@ True
 True
 >>> round(sb.model(density_ratio=5.0).F_mm_s, 2)           # the paper's F at Γ = 4.7, ν0 = 840 s⁻¹
 12.03
+>>> sb.check("smoke", quick=True).passed                  # the scene's [expect] table, one run of its seed
+True
 
 ``sandbox`` (the command line) is one client of these functions: it parses its flags, calls them and
 maps their :class:`InputError` / :class:`NumericalError` to its messages and exit codes (2 and 3).
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -28,10 +31,11 @@ from .core.model import fit_line as _fit_line
 from .core.outputs import check_writable, clean_for_json, output_dir, write_csv, write_json
 from .core.scene import Scene, load_scene
 from .core.summary import RunSummary, Trajectory
+from .studies.check import CheckResult, check_args, from_measurement, from_run, measure_settings
 from .studies.measure import measure
 from .studies.sweep import sweep
 
-__all__ = ["fit_line", "load_scene", "measure", "model", "run", "sweep"]
+__all__ = ["check", "fit_line", "load_scene", "measure", "model", "run", "sweep"]
 
 
 def run(scene: Scene | str | Path, *, out: str | Path | None = None, progress: bool = False,
@@ -129,3 +133,34 @@ def fit_line(ratios: Sequence[float], velocities: Sequence[float], errors: Seque
         raise
     except ValueError as exc:
         raise InputError(str(exc)) from None
+
+
+def check(scene: Scene | str | Path, *, quick: bool = False, workers: int | None = None, dask=None,
+          progress: bool = False, allow_long: bool = False) -> CheckResult:
+    """Measure ``scene`` and hold the answer against its ``[expect]`` table; a :class:`CheckResult`.
+
+    ``scene``: a :class:`Scene`, a shipped scene's name or a TOML path, whose ``[expect]`` table names
+    at least one of ``direction`` (rise, sink, still), ``velocity_mm_s`` ([low, high]) and
+    ``within_model_factor`` (k: the velocity within ×k of the model's), else :class:`InputError`.
+    Without ``quick`` the answer is :func:`measure`'s seed mean to the table's ``precision`` and
+    ``max_seeds`` (default 0.1 and 100) on ``workers`` local processes or ``dask``; with ``quick``, one
+    run of the scene's own seed (what CI affords). A criterion that does not hold is ``passed = False``
+    with the reason in ``failures`` (``result.line`` is what ``sandbox check`` prints), not an exception;
+    a tripped guard raises :class:`NumericalError` as :func:`run` and :func:`measure` do. For pytest::
+
+        @pytest.mark.parametrize("name", sorted(sb.shipped_scenes()))
+        def test_scene(name):
+            result = sb.check(name, quick=True)
+            assert result.passed, result.line
+    """
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene)
+    check_args(scene, quick, workers)
+    start = time.perf_counter()
+    if quick:
+        summary = run(scene, progress=progress, allow_long=allow_long)
+        return from_run(scene, summary, time.perf_counter() - start)
+    precision, max_seeds = measure_settings(scene.expect)
+    answer = measure(scene, precision=precision, max_seeds=max_seeds, workers=workers, dask=dask, progress=progress,
+                     allow_long=allow_long)
+    return from_measurement(scene, answer, time.perf_counter() - start)

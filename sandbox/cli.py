@@ -167,6 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_allow_long(sweep)
     _add_quiet(sweep)
     _add_measure_parser(sub)
+    _add_check_parser(sub)
     return parser
 
 
@@ -770,3 +771,57 @@ def human_measurement(m: dict, out: Path | None = None) -> str:
 
 
 COMMANDS["measure"] = cmd_measure
+
+
+def _add_check_parser(sub) -> None:
+    check = sub.add_parser("check", help="each scene's [expect] table, headless: PASS or FAIL with the measured "
+                                         "figure; exit 1 on any FAIL")
+    check.add_argument("scenes", nargs="*", metavar="SCENE",
+                       help="scene names or TOML paths with an [expect] table (default: every shipped scene)")
+    check.add_argument("--quick", action="store_true", help="one run of each scene's own seed instead of "
+                                                            "measuring to the table's precision")
+    check.add_argument("--workers", type=int, help="local worker processes for the measurement (default: one per core)")
+    check.add_argument("--junit", type=Path, metavar="FILE", help="also write a JUnit XML report (one testcase per scene)")
+    _add_allow_long(check)
+    _add_quiet(check)
+
+
+def cmd_check(args) -> int:
+    """Every scene loaded and its expectation validated first (exit 2, nothing run); then one line per scene."""
+    from .api import check
+    from .core.budget import check_run
+    from .core.scene import load_scene, shipped_scenes
+    from .studies.check import check_args, check_junit_path, write_junit
+
+    names = args.scenes or list(shipped_scenes())
+    with _in_cli_words({"workers": "--workers", "junit": "--junit"}):
+        scenes = [load_scene(name) for name in names]
+        for scene in scenes:
+            check_args(scene, args.quick, args.workers)
+            if args.quick:  # a measurement checks its own work (seeds over workers) before it starts
+                check_run(scene, args.allow_long)
+        if args.junit is not None:
+            check_junit_path(args.junit)
+    cases, status = [], 0
+    for scene in scenes:
+        with _in_cli_words({"workers": "--workers"}):
+            try:
+                result = check(scene, quick=args.quick, workers=args.workers, progress=not args.quiet,
+                               allow_long=args.allow_long)
+            except NumericalError as exc:
+                error = f"numerical trouble: {exc}"
+                print(f"ERROR {scene.name}: {error}")
+                cases.append((scene.name, None, error))
+                status = EXIT_NUMERICAL
+                continue
+        print(result.line, flush=True)
+        cases.append((scene.name, result, None))
+        if not result.passed and status == 0:
+            status = 1
+    if args.junit is not None:
+        with _in_cli_words({"junit": "--junit"}):
+            write_junit(args.junit, cases)
+    return status
+
+
+COMMANDS["check"] = cmd_check

@@ -16,8 +16,9 @@ def _run(name, cwd, *args):
     return proc.stdout
 
 
-def test_the_examples_folder_holds_the_three_scripts():
-    assert sorted(p.name for p in EXAMPLES.glob("*.py")) == ["custom_scene.py", "plot_trajectory.py", "sweep.py"]
+def test_the_examples_folder_holds_the_three_scripts_and_the_pytest_file():
+    assert sorted(p.name for p in EXAMPLES.glob("*.py")) == ["custom_scene.py", "plot_trajectory.py", "sweep.py",
+                                                             "test_scene_checks.py"]
 
 
 def test_a_sweep_in_ten_lines(tmp_path):
@@ -40,3 +41,12 @@ def test_a_plot_of_a_trajectory(tmp_path, target):
     _run("plot_trajectory.py", tmp_path, *([target] if target else []))
     png = (tmp_path / (target or "trajectory.png")).read_bytes()
     assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_scene_checks_a_pytest_user_parametrizes(tmp_path):
+    """The example as a user runs it, on the smoke scene only (every shipped scene would take minutes)."""
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "smoke",
+                           str(EXAMPLES / "test_scene_checks.py")], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "1 passed" in proc.stdout and "deselected" in proc.stdout  # one test per shipped scene, smoke's ran

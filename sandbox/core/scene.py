@@ -42,7 +42,8 @@ from .geometry import (
 # --------------------------------------------------------------------------- field checks
 @dataclass(frozen=True)
 class Check:
-    """What a field accepts. ``kind`` is float, int, str or bool; bounds are inclusive unless open."""
+    """What a field accepts. ``kind`` is float, int, str, bool or range (``[low, high]``, two finite numbers,
+    low <= high); bounds are inclusive unless open."""
 
     kind: str
     gt: float | None = None
@@ -55,7 +56,8 @@ class Check:
     def allowed(self) -> str:
         if self.choices:
             return "one of " + ", ".join(self.choices)
-        noun = {"float": "a finite number", "int": "an integer", "str": "a string", "bool": "true or false"}[self.kind]
+        noun = {"float": "a finite number", "int": "an integer", "str": "a string", "bool": "true or false",
+                "range": "[low, high], two finite numbers with low <= high"}[self.kind]
         bounds = []
         if self.gt is not None:
             bounds.append(f"> {self.gt:g}")
@@ -77,6 +79,13 @@ class Check:
             if not isinstance(value, str) or (self.choices and value not in self.choices):
                 raise ValueError
             return value
+        if self.kind == "range":
+            if not isinstance(value, (list, tuple)) or len(value) != 2:
+                raise ValueError
+            low, high = (Check("float").coerce(v) for v in value)
+            if not low <= high:
+                raise ValueError
+            return (low, high)
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError
         if self.kind == "int":
@@ -260,10 +269,38 @@ class Gas:
                                 "of a disc (2D), or 1.5 V(−∇p) and V μ U/(2k) of a sphere (3D)")
 
 
+@dataclass(frozen=True)
+class Expect:
+    """What ``sandbox check`` / ``sb.check`` expects of the scene: not physics, so not in its content hash."""
+
+    direction: str | None = param(None, Check("str", choices=("rise", "sink", "still"), optional=True),
+                                  "the measured direction: rise, sink or still")
+    velocity_mm_s: tuple[float, float] | None = param(None, Check("range", optional=True),
+                                                      "the measured velocity lies in [low, high] (mm/s)")
+    within_model_factor: float | None = param(None, Check("float", ge=1, optional=True),
+                                              "the measured velocity within ×k of the model's (same sign, "
+                                              "at most k times larger or smaller)")
+    precision: float | None = param(None, Check("float", gt=0, le=1, optional=True),
+                                    "measure to this relative 95 % half-width (absent: `sandbox measure`'s 0.1)")
+    # ge = sandbox.studies.measure.MIN_SEEDS (a test keeps them equal; core does not import studies)
+    max_seeds: int | None = param(None, Check("int", ge=3, optional=True),
+                                  "give up measuring after this many seeds (absent: `sandbox measure`'s 100)")
+
+    CRITERIA = ("direction", "velocity_mm_s", "within_model_factor")  # what can pass or fail
+
+    def given(self) -> dict[str, Any]:
+        """The fields the scene set (its ``[expect]`` table, resolved)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self) if getattr(self, f.name) is not None}
+
+
 SECTIONS: dict[str, type] = {
     "box": Box, "beads": Beads, "intruder": Intruder, "shaking": Shaking, "solver": Solver,
     "tracker": Tracker, "guards": Guards, "model": Model, "gas": Gas,
 }
+# Sections that are not physics: validated like the others, kept out of to_dict() and content_hash
+# (results folders resume by the hash, and an expectation changes no run).
+EXTRA_SECTIONS: dict[str, type] = {"expect": Expect}
+ALL_SECTIONS: dict[str, type] = {**SECTIONS, **EXTRA_SECTIONS}
 TOP_LEVEL: dict[str, Check] = {
     "description": Check("str"),
     "seed": Check("int", ge=0),
@@ -298,6 +335,7 @@ class Scene:
     guards: Guards
     model: Model
     gas: Gas
+    expect: Expect = field(default_factory=Expect)  # for `sandbox check`; not physics, not in content_hash
     # What the scene was built from (the table as given, and the overrides applied to it), so a sweep can
     # rebuild it with more overrides in a worker that has no scene file. Not part of its physics or equality.
     table: dict = field(default_factory=dict, compare=False, repr=False)
@@ -333,6 +371,8 @@ class Scene:
         """A new scene with dotted-path overrides applied and validated like the file."""
         raw = self.to_dict()
         raw["description"] = self.description
+        if self.expect.given():
+            raw["expect"] = self.expect.given()
         # Resolved gamma and amplitude are both present; keep gamma (an amplitude override drops it).
         raw["shaking"].pop("amplitude_m")
         return scene_from_dict(raw, source=self.source, name=self.name, overrides=overrides)
@@ -438,14 +478,14 @@ def _apply_overrides(raw: dict, overrides: dict[str, Any], source: str) -> None:
     for dotted, value in overrides.items():
         parts = dotted.split(".")
         if len(parts) == 1:
-            if parts[0] in SECTIONS:
+            if parts[0] in ALL_SECTIONS:
                 raise _fail(source, dotted, value, f"a field of [{parts[0]}], e.g. {parts[0]}."
-                            f"{next(iter(_section_fields(SECTIONS[parts[0]])))}", True)
+                            f"{next(iter(_section_fields(ALL_SECTIONS[parts[0]])))}", True)
             if parts[0] not in TOP_LEVEL:
                 raise _fail(source, dotted, value, "unknown field; known: " + _suggest(dotted), True)
             raw[parts[0]] = value
             continue
-        if len(parts) != 2 or parts[0] not in SECTIONS or parts[1] not in _section_fields(SECTIONS[parts[0]]):
+        if len(parts) != 2 or parts[0] not in ALL_SECTIONS or parts[1] not in _section_fields(ALL_SECTIONS[parts[0]]):
             raise _fail(source, dotted, value, "unknown field; known: " + _suggest(dotted), True)
         table = raw.setdefault(parts[0], {})
         if not isinstance(table, dict):
@@ -465,7 +505,7 @@ def _section_fields(cls) -> dict[str, dataclasses.Field]:
 
 def _all_dotted() -> list[str]:
     names = list(TOP_LEVEL)
-    for section, cls in SECTIONS.items():
+    for section, cls in ALL_SECTIONS.items():
         names += [f"{section}.{n}" for n in _section_fields(cls)]
     return names
 
@@ -475,10 +515,10 @@ def _suggest(dotted: str) -> str:
     import difflib
 
     section = dotted.split(".")[0]
-    if section in SECTIONS:
-        known = [f"{section}.{n}" for n in _section_fields(SECTIONS[section])]
+    if section in ALL_SECTIONS:
+        known = [f"{section}.{n}" for n in _section_fields(ALL_SECTIONS[section])]
     else:
-        known = [f"[{name}]" for name in SECTIONS] + list(TOP_LEVEL)
+        known = [f"[{name}]" for name in ALL_SECTIONS] + list(TOP_LEVEL)
     close = difflib.get_close_matches(dotted, _all_dotted(), n=1, cutoff=0.75)
     hint = f" (perhaps {close[0]}?)" if close else ""
     return ", ".join(known) + hint
@@ -507,7 +547,7 @@ def scene_from_dict(raw: dict, source: str = "<scene>", name: str = "scene",
 
     values: dict[str, Any] = {}
     for key, value in raw.items():
-        if key in SECTIONS:
+        if key in ALL_SECTIONS:
             if not isinstance(value, dict):
                 raise _fail(source, key, value, f"a table [{key}]", key in over)
             continue
@@ -518,7 +558,7 @@ def scene_from_dict(raw: dict, source: str = "<scene>", name: str = "scene",
         values.setdefault(key, default)
 
     sections: dict[str, Any] = {}
-    for section, cls in SECTIONS.items():
+    for section, cls in ALL_SECTIONS.items():
         table = raw.get(section, {})
         known = _section_fields(cls)
         kwargs = {}
@@ -530,6 +570,10 @@ def scene_from_dict(raw: dict, source: str = "<scene>", name: str = "scene",
         sections[section] = cls(**kwargs)
 
     sections["shaking"] = _resolve_shaking(sections["shaking"], raw.get("shaking", {}), source, over)
+    if "expect" in raw and not any(getattr(sections["expect"], name) is not None for name in Expect.CRITERIA):
+        raise _fail(source, "expect", raw["expect"], "at least one of " + ", ".join(
+            f"expect.{name}" for name in Expect.CRITERIA) + " (precision and max_seeds only say how to measure)",
+            any(key.startswith("expect.") for key in over))
     scene = Scene(name=name, source=source, **values, **sections, table=given, overrides=overrides)
     _check_relations(scene, source, over)
     return scene
@@ -603,7 +647,7 @@ def _check_relations(scene: Scene, source: str, over: set[str]) -> None:
 def field_docs() -> list[tuple[str, str, str]]:
     """(dotted name, default, description) for every field, for docs/manual.md and `sandbox fields`."""
     rows = [(k, _show(TOP_DEFAULTS[k]), f"{TOP_DOCS[k]} ({TOP_LEVEL[k].allowed()})") for k in TOP_LEVEL]
-    for section, cls in SECTIONS.items():
+    for section, cls in ALL_SECTIONS.items():
         for f in dataclasses.fields(cls):
             default = "—" if f.default is None else _show(f.default)
             rows.append((f"{section}.{f.name}", default, f"{f.metadata['doc']} ({f.metadata['check'].allowed()})"))
