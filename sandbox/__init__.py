@@ -19,7 +19,7 @@ command line, one client of this API. Names load on first use, so ``import sandb
 from __future__ import annotations
 
 import importlib
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
 
@@ -65,7 +65,7 @@ if TYPE_CHECKING:  # for type checkers and editors; at run time the names load l
     from .studies.measure import Measurement
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     if name in _EXPORTS:
         value = getattr(importlib.import_module(_EXPORTS[name]), name)
         globals()[name] = value
@@ -73,5 +73,5 @@ def __getattr__(name: str):
     raise AttributeError(f"module 'sandbox' has no attribute {name!r}")
 
 
-def __dir__():
+def __dir__() -> list[str]:
     return sorted(set(globals()) | set(__all__))

@@ -24,6 +24,7 @@ import numbers
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from .core.errors import InputError, NumericalError, invalid
 from .core.model import LineFit, ModelPrediction, predict
@@ -34,6 +35,9 @@ from .core.summary import RunSummary, Trajectory
 from .studies.check import CheckResult, check_args, from_measurement, from_run, measure_settings
 from .studies.measure import measure
 from .studies.sweep import sweep
+
+if TYPE_CHECKING:
+    from distributed import Client
 
 __all__ = ["check", "fit_line", "load_scene", "measure", "model", "run", "sweep"]
 
@@ -77,7 +81,8 @@ def run(scene: Scene | str | Path, *, out: str | Path | None = None, progress: b
     summary = experiment.result()
     if out is not None:
         with output_dir(out):
-            write_csv(out / "trajectory.csv", list(Trajectory.COLUMNS), summary.trajectory.rows())
+            rows = summary.trajectory.rows() if summary.trajectory is not None else []
+            write_csv(out / "trajectory.csv", list(Trajectory.COLUMNS), rows)
             write_json(out / "summary.json", clean_for_json(summary.to_dict()))
     if error is not None:
         error.summary = summary
@@ -85,8 +90,9 @@ def run(scene: Scene | str | Path, *, out: str | Path | None = None, progress: b
     return summary
 
 
-def _positive(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (math.isfinite(value) and value > 0):
+def _positive(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not (
+            math.isfinite(value) and float(value) > 0):
         raise invalid(name, value, "a finite number > 0")
     return float(value)
 
@@ -135,7 +141,8 @@ def fit_line(ratios: Sequence[float], velocities: Sequence[float], errors: Seque
         raise InputError(str(exc)) from None
 
 
-def check(scene: Scene | str | Path, *, quick: bool = False, workers: int | None = None, dask=None,
+def check(scene: Scene | str | Path, *, quick: bool = False, workers: int | None = None,
+          dask: str | Client | None = None,
           progress: bool = False, allow_long: bool = False) -> CheckResult:
     """Measure ``scene`` and hold the answer against its ``[expect]`` table; a :class:`CheckResult`.
 

@@ -163,3 +163,15 @@ def test_the_api_docstring_examples_run():
 
     result = doctest.testmod(sandbox.api, optionflags=doctest.ELLIPSIS)
     assert result.attempted >= 3 and result.failed == 0
+
+
+def test_the_package_says_it_is_typed_and_ships_the_marker():
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    assert (root / "sandbox" / "py.typed").is_file()
+    config = tomllib.loads((root / "pyproject.toml").read_text())
+    assert "py.typed" in config["tool"]["setuptools"]["package-data"]["sandbox"]
+    assert "sandbox/api.py" in config["tool"]["mypy"]["files"]  # the public API is what CI type-checks
+    assert "python3 -m mypy" in (root / ".ci" / "run").read_text()

@@ -11,7 +11,10 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from .summary import RunSummary
 
 EXIT_INPUT = 2
 EXIT_NUMERICAL = 3
@@ -54,4 +57,4 @@ class NumericalError(RuntimeError):
     def __init__(self, message: str, diagnostics: dict | None = None):
         super().__init__(message)
         self.diagnostics = diagnostics or {}
-        self.summary = None
+        self.summary: RunSummary | None = None

@@ -25,7 +25,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from . import drive as _drive
 from .errors import InputError
@@ -91,7 +91,7 @@ class Check:
         if self.kind == "int":
             if isinstance(value, float):
                 raise ValueError
-            number = int(value)
+            number: float = int(value)
         else:
             number = float(value)
             if not math.isfinite(number):
@@ -365,7 +365,8 @@ class Scene:
 
     def drive(self) -> _drive.Drive:
         s = self.shaking
-        return _drive.Drive(s.waveform, s.frequency_hz, s.amplitude_m, s.tap_duration_s)
+        amplitude = cast(float, s.amplitude_m)  # resolved at load: never None in a Scene
+        return _drive.Drive(s.waveform, s.frequency_hz, amplitude, s.tap_duration_s)
 
     def with_overrides(self, overrides: dict[str, Any]) -> Scene:
         """A new scene with dotted-path overrides applied and validated like the file."""

@@ -148,7 +148,7 @@ def measure_settings(expect: Expect) -> tuple[float, int]:
 
 
 def _result(scene: Scene, quick: bool, direction: str, velocity: float | None, ci95: float | None,
-            model_velocity: float, seeds: int, stop: str, wall_time_s: float, **context) -> CheckResult:
+            model_velocity: float, seeds: int, stop: str, wall_time_s: float, **context: Any) -> CheckResult:
     found = failures(scene.expect, direction, velocity, model_velocity)
     return CheckResult(scene=scene.name, source=scene.source, scene_hash=scene.content_hash, quick=quick,
                        passed=not found, direction=direction, velocity_mm_s=velocity, ci95_mm_s=ci95,
