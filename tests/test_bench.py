@@ -11,36 +11,45 @@ from sandbox.studies.bench.validation import exact_bounces
 
 
 @pytest.fixture(scope="module")
-def quick_results(tmp_path_factory):
-    out = tmp_path_factory.mktemp("bench")
+def quick(tmp_path_factory):
+    """``quick(name)``: the case's --quick result (run once, through the CLI, into one scratch directory), so each
+    test's time limit covers only the cases it reads."""
     import contextlib
     import io
 
-    buffer = io.StringIO()
-    with contextlib.redirect_stdout(buffer):
-        assert main(["bench", "--quick", "--json", "--out", str(out)]) == 0
-    return json.loads(buffer.getvalue()), out
+    out = tmp_path_factory.mktemp("bench")
+    results = {}
+
+    def run(name: str) -> dict:
+        if name not in results:
+            buffer = io.StringIO()
+            with contextlib.redirect_stdout(buffer):
+                assert main(["bench", name, "--quick", "--json", "--out", str(out)]) == 0
+            results[name] = json.loads(buffer.getvalue())[name]
+        return results[name]
+
+    run.out = out
+    return run
 
 
-def test_every_case_runs_quick_and_writes_its_file(quick_results):
-    results, out = quick_results
-    assert set(CASES) <= set(results)
-    for name in CASES:
-        on_disk = json.loads((out / f"{name}-quick.json").read_text())
-        assert on_disk["machine"]["cores"] >= 1 and on_disk["quick"] is True
-        assert on_disk["case_wall_time_s"] > 0
+@pytest.mark.parametrize("name", list(CASES))
+def test_every_case_runs_quick_and_writes_its_file(quick, name):
+    result = quick(name)
+    on_disk = json.loads((quick.out / f"{name}-quick.json").read_text())
+    assert on_disk["machine"]["cores"] >= 1 and on_disk["quick"] is True and result["quick"] is True
+    assert on_disk["case_wall_time_s"] > 0
 
 
-def test_validation_errors_are_below_their_tolerances(quick_results):
-    v = quick_results[0]["validation"]
+def test_validation_errors_are_below_their_tolerances(quick):
+    v = quick("validation")
     assert v["free_fall"]["passed"] and abs(v["free_fall"]["order"] - 1) < 0.05
     assert v["bouncing_disc"]["passed"], v["bouncing_disc"]["per_case"]
     assert v["settled_column"]["passed"] and v["settled_column"]["max_overlap_ratio"] < 0.05
     assert v["elastic_gas"]["passed"] and v["elastic_gas"]["max_energy_drift"] < 0.05
 
 
-def test_overhead_scaling_pareto_and_time_to_answer_are_well_formed(quick_results):
-    r = quick_results[0]
+def test_overhead_scaling_pareto_and_time_to_answer_are_well_formed(quick):
+    r = {name: quick(name) for name in ("overhead", "scaling", "pareto", "time-to-answer")}
     # timings are only checked for shape: their size is the benchmark's business, not a unit test's
     overhead = r["overhead"]
     assert overhead["identical_physics"], "the bare loop must integrate the same physics"
@@ -105,3 +114,44 @@ def test_quick_results_never_replace_a_full_runs_results_anywhere(tmp_path, caps
     assert "committed results" in capsys.readouterr().err
     assert (full / "scaling.png").read_bytes() == b"committed" and sorted(p.name for p in full.iterdir()) == [
         "scaling.json", "scaling.png"]
+
+
+def test_step_cost_splits_every_step_and_the_parts_add_up(quick):
+    r = quick("step-cost")
+    rows = {row["label"]: row for row in r["scenes"]}
+    assert set(rows) == {"smoke", "smoke + field + walls"}
+    for row in rows.values():
+        us = row["us_per_step"]
+        assert set(us) >= {"total", "space_step", "models", "read", "push", "read_write", "drive", "guard", "strobe",
+                           "strobe_guards", "strobe_tracker", "unaccounted"}
+        assert list(us["models"]) == row["force_models"]  # each force model by name, in the step's order
+        parts = (us["space_step"] + sum(us["models"].values()) + us["read_write"] + us["drive"] + us["guard"]
+                 + us["strobe"])
+        assert abs(parts + us["unaccounted"] - us["total"]) < 1e-6 * us["total"]
+        assert abs(us["unaccounted"]) < 0.15 * us["total"], us  # the stages account for the step's wall time
+        assert us["space_step"] > 0 and us["strobe"] > 0 and row["timed_physics_steps"] > 0
+        assert math.isclose(row["own_over_pymunk"], (us["total"] - us["space_step"]) / us["space_step"], rel_tol=1e-9)
+        assert row["realtime_factor"] > 0 and row["error"] is None
+    assert rows["smoke"]["force_models"] == [] and rows["smoke"]["us_per_step"]["read_write"] == 0
+    walled = rows["smoke + field + walls"]
+    assert walled["force_models"] == ["field", "walls"] and walled["us_per_step"]["read"] > 0
+    assert walled["us_per_step"]["push"] > 0 and all(v > 0 for v in walled["us_per_step"]["models"].values())
+
+
+def test_an_in_engine_model_is_measured_on_copies_of_the_bed():
+    import pymunk
+
+    from sandbox.core.scene import load_scene
+    from sandbox.core.world import World
+    from sandbox.studies.bench.step_cost import in_engine_share_us
+
+    world = World(load_scene("smoke", {"settle_s": 0.05}))
+    joint = pymunk.PinJoint(world.beads[0], world.beads[1])
+    world.space.add(joint)
+
+    class Pins:  # what a constraint-based force model would say of itself
+        name, in_engine, constraints = "pins", True, [joint]
+
+    share = in_engine_share_us(world, Pins(), 200)
+    assert share is not None and math.isfinite(share)
+    assert list(world.space.constraints) == [joint] and world.step_count == 0  # the world itself is untouched

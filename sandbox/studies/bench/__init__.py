@@ -19,6 +19,9 @@ render                frame draw time and MP4 export cost
 drag                  the bed's effective drag ν0 and how much of each cycle's slip is kept,
                       by gas model (a known pull on the intruder while g_eff > 0)
 gas-cost (gas_cost)   wall time per simulated second for each gas model, one core
+step-cost             µs per physics step of every shipped scene, split: pymunk's
+(step_cost)           ``space.step``, each force model, the batch reads and writes, the
+                      drive, the guard, the strobe; ``own_over_pymunk``; realtime factor
 ====================  ===================================================================
 
 Each case module has ``NAME``, ``run(quick, out) -> dict`` and ``headline(result) -> str``.
@@ -28,11 +31,12 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from . import drag, gas_cost, overhead, pareto, render, scaling, time_to_answer, validation
+from . import drag, gas_cost, overhead, pareto, render, scaling, step_cost, time_to_answer, validation
 from .runner import DEFAULT_OUT, QUICK_OUT, default_out, machine, median_time, run_cases
 
 CASES: dict[str, ModuleType] = {module.NAME: module for module in
-                                (validation, overhead, scaling, pareto, time_to_answer, render, drag, gas_cost)}
+                                (validation, overhead, scaling, pareto, time_to_answer, render, drag, gas_cost,
+                                 step_cost)}
 
 
 def describe(name: str) -> str:

@@ -12,9 +12,12 @@ seconds-long forms the tests use, write to a scratch directory so they can never
 
 from __future__ import annotations
 
+import json
 import os
 import platform
 import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -59,6 +62,28 @@ def median_time(fn, repeats: int, warmup: int = 1) -> tuple[float, list[float]]:
         fn()
         times.append(time.perf_counter() - start)
     return statistics.median(times), times
+
+
+def bench_core() -> int:
+    """The core a pinned benchmark process runs on: the last this process may use."""
+    return sorted(os.sched_getaffinity(0))[-1]
+
+
+def pinned_child(function: str, args: list, core: int | None = None) -> dict:
+    """``function`` ("module:name", called with ``args`` as strings) in a fresh Python pinned to ``core``.
+
+    The affinity is set before anything is imported, so no thread (numba's, BLAS's) starts on another core; the
+    function returns a JSON-able dict. A failure in the child is a RuntimeError with its last stderr line.
+    """
+    module, name = function.split(":")
+    code = ("import os, sys; os.sched_setaffinity(0, {int(sys.argv[1])}); import json, importlib; "
+            f"print(json.dumps(getattr(importlib.import_module({module!r}), {name!r})(sys.argv[2:])))")
+    core = bench_core() if core is None else core
+    done = subprocess.run([sys.executable, "-c", code, str(core), *map(str, args)], capture_output=True, text=True)
+    if done.returncode != 0:
+        lines = done.stderr.strip().splitlines() or [f"exit code {done.returncode}"]
+        raise RuntimeError(f"{function} {' '.join(map(str, args))}: {lines[-1]}")
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 REPOSITORY_RESULTS = Path(__file__).resolve().parents[3] / "benchmarks" / "results"
