@@ -114,3 +114,15 @@ def test_a_run_with_the_walls_is_the_same_in_every_process():
     hashes = {json.loads(subprocess.run(command, capture_output=True, text=True, check=True).stdout)["trajectory_sha256"]
               for _ in range(2)}
     assert len(hashes) == 1
+
+
+@pytest.mark.parametrize("count", [150, 350, 700])
+def test_static_walls_carry_a_resting_columns_weight_as_janssens_law_says(count):
+    # the weight the floor carries against fill height: ρ g λ (1 − e^(−h/λ)), λ = D/(2 μ_w K) = 2.7 cm, within 10 %
+    from sandbox.studies.bench.validation import janssen_column
+
+    walls = {"box.front_back_friction": 0.5, "box.front_back_static": True, "box.front_back_load": "stress"}
+    column = janssen_column(count, walls)
+    assert column["floor_share"] == pytest.approx(column["janssen_share"], rel=0.1)
+    if count == 150:  # kinetic walls carry nothing once the bed is at rest (a body at rest feels no friction)
+        assert janssen_column(count, {**walls, "box.front_back_static": False})["floor_share"] == pytest.approx(1, abs=0.03)

@@ -138,9 +138,14 @@ class Box:
     front_back_static: bool = param(False, Check("bool"),
                                     "the walls also hold a body at rest against its apparent weight, up to the Coulomb "
                                     "limit (friction against the slide the step is about to start; false: kinetic only)")
-    front_back_load: str = param("contacts", Check("str", choices=("contacts", "janssen")),
-                                 "the walls' normal load: contacts (a body's in-plane contact load) or janssen (that "
-                                 "load times Janssen's saturation λ(1 − e^(−z/λ))/z at its depth z below the surface)")
+    front_back_load: str = param("contacts", Check("str", choices=("contacts", "vertical", "stress", "janssen",
+                                                                   "janssen_cap")),
+                                 "the walls' normal load on a body: contacts (its in-plane contact load Σ|f|, the mean "
+                                 "stress), vertical (Σ 2 f n_y², the vertical stress, which Janssen's walls press with), "
+                                 "stress (vertical, averaged over the 3 × 3 cells of two bead diameters around it: the "
+                                 "packing's local stress), janssen (contacts times Janssen's saturation "
+                                 "λ(1 − e^(−z/λ))/z at its depth z) or janssen_cap (contacts, at most a Janssen "
+                                 "column's load at that depth under the apparent gravity)")
 
 
 @dataclass(frozen=True)

@@ -72,17 +72,23 @@ def _row_of(key, keys, rows, bits):
 
 
 @njit(cache=True)
-def contact_loads(bodies, impulses, keys, rows, bits, dt, load):
+def contact_loads(bodies, impulses, keys, rows, bits, dt, load, vertical=False):
     """Each row's in-plane contact load in the last step, in units of 2^-40 N, into ``load`` (int64, rows).
 
     ``bodies``/``impulses``: each contact's two body ids and total impulse; ``keys``/``rows``/``bits``: the id → row
-    table (:func:`build_row_table`).
+    table (:func:`build_row_table`). The load is Σ|f| over the row's contacts, or with ``vertical`` Σ 2 f n_y² (n the
+    contact's direction, taken from its impulse): the contacts' share of the vertical normal stress σ_yy, which is
+    what Janssen's walls press with (K σ_yy), where Σ|f| measures the mean stress (the two agree for an isotropic
+    stress, and Σ 2 f n_y² is larger under a vertical load).
     """
     load[:] = 0
     for k in range(bodies.shape[0]):
         # pymunk lists the contacts in an order that changes from process to process (a hash of addresses):
         # summed in fixed point, the load is the same whatever the order, and so is the run
-        scaled = math.hypot(impulses[k, 0], impulses[k, 1]) / dt * _FIXED + 0.5
+        magnitude = math.hypot(impulses[k, 0], impulses[k, 1])
+        if vertical and magnitude > 0.0:
+            magnitude = 2.0 * impulses[k, 1] * impulses[k, 1] / magnitude
+        scaled = magnitude / dt * _FIXED + 0.5
         if not scaled < 9.0e18:  # a non-finite or absurd impulse (a blow-up the guards report): no load from it
             continue
         f = np.int64(math.floor(scaled))
@@ -116,15 +122,55 @@ def janssen_factor(depth, screening_length):
     return -math.expm1(-x) / x
 
 
+LOAD_CONTACTS, LOAD_JANSSEN_SCALED, LOAD_JANSSEN_CAPPED = 0, 1, 2
+
+
 @njit(cache=True)
-def add_wall_forces(load, coefficient, mass, state, box_vy, g_eff, dt, static, surface, screening_length, force):
+def smooth_loads(load, state, bead_rows, bead_radii, y0, width, height, cell, out):
+    """The beads' contact loads smoothed into a local stress (into ``out``, int64 like ``load``, bead rows only).
+
+    A bead's own load swings with the force chain it happens to sit in (weak beads beside strong ones); a wall
+    presses on the grains with the packing's local stress. Each bead's load over its diameter (∝ its stress) is
+    averaged, area-weighted, over the 3 × 3 cells of side ``cell`` around it, and multiplied by its diameter again.
+    ``y0``: the floor's height in the state's frame (the box's, in the lab frame).
+    """
+    nx = max(1, int(width / cell) + 1)
+    ny = max(1, int(height / cell) + 1)
+    stress = np.zeros((ny + 2, nx + 2))
+    area = np.zeros((ny + 2, nx + 2))
+    cx = np.empty(bead_rows.shape[0], dtype=np.int64)
+    cy = np.empty(bead_rows.shape[0], dtype=np.int64)
+    for j in range(bead_rows.shape[0]):
+        r = bead_rows[j]
+        i = min(max(int(state[r, 0] / cell), 0), nx - 1) + 1
+        k = min(max(int((state[r, 1] - y0) / cell), 0), ny - 1) + 1
+        cx[j] = i
+        cy[j] = k
+        d = 2.0 * bead_radii[j]
+        stress[k, i] += load[r] / d * d * d
+        area[k, i] += d * d
+    for j in range(bead_rows.shape[0]):
+        s = 0.0
+        a = 0.0
+        for k in range(cy[j] - 1, cy[j] + 2):
+            for i in range(cx[j] - 1, cx[j] + 2):
+                s += stress[k, i]
+                a += area[k, i]
+        out[bead_rows[j]] = np.int64(s / a * 2.0 * bead_radii[j]) if a > 0.0 else 0
+
+
+@njit(cache=True)
+def add_wall_forces(load, coefficient, mass, state, box_vy, g_eff, dt, static, surface, screening_length, load_mode,
+                    janssen_load, force):
     """Add the front/back wall friction of every row to ``force`` (rows, 2), from each row's contact ``load``.
 
     ``static``: the friction opposes the slide the body is about to make, its velocity relative to the box plus what
     the apparent gravity ``g_eff`` and the forces already in ``force`` add over the step, so a body at rest is held
     against its own apparent weight up to the Coulomb limit; otherwise (kinetic) only its velocity. Either way the
-    friction never exceeds what stops that slide within the step. ``screening_length`` > 0: the normal load is the
-    contact load times :func:`janssen_factor` at the row's depth below ``surface``.
+    friction never exceeds what stops that slide within the step. ``load_mode``: the normal load is the contact load
+    (``LOAD_CONTACTS``), that times :func:`janssen_factor` at the row's depth below ``surface``
+    (``LOAD_JANSSEN_SCALED``), or that capped at the load a Janssen column exerts at that depth under the apparent
+    gravity, ``janssen_load[r]`` · |g_eff| · (1 − e^(−z/λ)) (``LOAD_JANSSEN_CAPPED``).
     """
     for r in range(state.shape[0]):
         c = coefficient[r]
@@ -139,10 +185,14 @@ def add_wall_forces(load, coefficient, mass, state, box_vy, g_eff, dt, static, s
         speed = math.hypot(vx, vy)
         if not speed > 0.0:  # at rest, or non-finite (the guards report that)
             continue
-        limit = c * (load[r] / _FIXED)
-        if screening_length > 0.0:
-            limit *= janssen_factor(surface - state[r, 1], screening_length)
-        magnitude = min(limit, m * speed / dt)
+        normal = load[r] / _FIXED
+        if load_mode == LOAD_JANSSEN_SCALED:
+            normal *= janssen_factor(surface - state[r, 1], screening_length)
+        elif load_mode == LOAD_JANSSEN_CAPPED:
+            depth = surface - state[r, 1]
+            column = janssen_load[r] * abs(g_eff) * -math.expm1(-depth / screening_length) if depth > 0.0 else 0.0
+            normal = min(normal, column)
+        magnitude = min(c * normal, m * speed / dt)
         force[r, 0] -= magnitude * vx / speed
         force[r, 1] -= magnitude * vy / speed
 
@@ -155,7 +205,7 @@ def add_wall_friction(bodies, impulses, keys, rows, bits, coefficient, mass, sta
     scratch (rows), left holding each row's contact load in units of 2^-40 N.
     """
     contact_loads(bodies, impulses, keys, rows, bits, dt, load)
-    add_wall_forces(load, coefficient, mass, state, box_vy, 0.0, dt, False, 0.0, 0.0, force)
+    add_wall_forces(load, coefficient, mass, state, box_vy, 0.0, dt, False, 0.0, 1.0, LOAD_CONTACTS, load, force)
 
 
 class WallFriction(ForceModel):
@@ -168,20 +218,25 @@ class WallFriction(ForceModel):
 
     def __init__(self, ids: np.ndarray, *, mu_k: float, cell_thickness_m: float, rows: np.ndarray,
                  radii: np.ndarray, masses: np.ndarray, intruder_row: int, space: pymunk.Space | None = None,
-                 static: bool = False, load: str = "contacts", width_m: float = 0.0):
+                 static: bool = False, load: str = "contacts", width_m: float = 0.0, layer_depth_m: float = 0.0,
+                 bead_density_kg_m3: float = 0.0, height_m: float = 0.0):
         """``ids``: the body id of every ``pymunk.batch`` row (the world's layout); ``rows``, ``radii``,
         ``masses``: the beads' and the intruder's rows and sizes (intruder last); ``space``: the one
         :meth:`apply_step` reads the contacts of; ``static``, ``load``: ``box.front_back_static`` and
         ``box.front_back_load``; ``width_m``: the box's inner width (for the bed's surface, ``load="janssen"``)."""
         self.space = space
         self.static = bool(static)
+        self.vertical = load in ("vertical", "stress")
+        self.smoothed = load == "stress"
+        self.height_m = height_m
         # Janssen's screening length D/(2 μ_w K), the depth over which the walls take up the bed's weight
-        self.screening_length_m = cell_thickness_m / (2.0 * mu_k) if load == "janssen" and mu_k > 0 else 0.0
+        self.screening_length_m = cell_thickness_m / (2.0 * mu_k) if mu_k > 0 else 1.0
         self.width_m = width_m
         self.bead_rows = np.ascontiguousarray(np.asarray(rows)[:-1], dtype=np.int64)
         self.bead_radii = np.ascontiguousarray(np.asarray(radii)[:-1], dtype=np.float64)
         mean_diameter = 2.0 * float(self.bead_radii.mean()) if self.bead_radii.size else 1.0
         self.columns = max(1, int(width_m / (2.0 * mean_diameter)))  # two bead diameters, as the tracker's
+        self.cell_m = 2.0 * mean_diameter
         ids = np.ascontiguousarray(ids, dtype=np.uint64)
         batch_rows = ids.size
         self.bits = max(4, int(math.ceil(math.log2(4 * max(1, ids.size)))))  # a quarter full at most
@@ -192,6 +247,13 @@ class WallFriction(ForceModel):
         self.mass[rows] = masses
         self.intruder_row = intruder_row
         self.load = np.zeros(batch_rows, dtype=np.int64)
+        self.smoothed_load = np.zeros(batch_rows, dtype=np.int64)
+        self.load_mode = {"janssen": LOAD_JANSSEN_SCALED, "janssen_cap": LOAD_JANSSEN_CAPPED}.get(load, LOAD_CONTACTS)
+        # a Janssen column's contact load on a body of diameter d per unit apparent gravity at saturation: the mean
+        # stress ρ_b g λ over the body's share of it, π d σ/φ (φ cancels: ρ_b = φ ρ_s), times the layer's depth
+        self.janssen_load = np.zeros(batch_rows)
+        self.janssen_load[rows] = (math.pi * 2.0 * np.asarray(radii) * layer_depth_m * bead_density_kg_m3
+                                   * self.screening_length_m)
         self.force = np.zeros((batch_rows, 2))  # for gas models that set no forces of their own
         self._buffer = pymunk.batch.Buffer()
         self._buffer.set_float_buf(self.force.reshape(-1))
@@ -205,20 +267,25 @@ class WallFriction(ForceModel):
         self._add(space, state, box_vy, dt, force)
 
     def _add(self, space: pymunk.Space, state: np.ndarray, box_vy: float, dt: float, force: np.ndarray,
-             g_eff: float = 0.0) -> None:
+             g_eff: float = 0.0, box_y: float = 0.0) -> None:
         contacts = self._contacts
         contacts.clear()
         pymunk.batch.get_space_arbiters(space, _ARBITER_FIELDS, contacts)
         bodies = np.frombuffer(contacts.int_buf(), dtype=np.uint64).reshape(-1, 2)
         impulses = np.frombuffer(contacts.float_buf(), dtype=np.float64).reshape(-1, 2)
-        contact_loads(bodies, impulses, self.keys, self.rows, self.bits, dt, self.load)
+        contact_loads(bodies, impulses, self.keys, self.rows, self.bits, dt, self.load, self.vertical)
+        if self.smoothed:
+            smooth_loads(self.load, state, self.bead_rows, self.bead_radii, box_y, self.width_m, self.height_m,
+                         self.cell_m, self.smoothed_load)
+            self.smoothed_load[self.intruder_row] = self.load[self.intruder_row]
+            self.load, self.smoothed_load = self.smoothed_load, self.load
         surface = (bed_surface(state, self.bead_rows, self.bead_radii, 0.0, self.width_m, self.columns)
-                   if self.screening_length_m > 0.0 else 0.0)
+                   if self.load_mode != LOAD_CONTACTS else 0.0)
         add_wall_forces(self.load, self.coefficient, self.mass, state, float(box_vy), float(g_eff), dt, self.static,
-                        surface, self.screening_length_m, force)
+                        surface, self.screening_length_m, self.load_mode, self.janssen_load, force)
 
     def apply_step(self, step: StepState) -> None:
-        self._add(self.space, step.bodies, step.box_vy, step.dt, step.force, step.g_eff)
+        self._add(self.space, step.bodies, step.box_vy, step.dt, step.force, step.g_eff, step.box_y)
 
     def intruder_changed(self, mass_kg: float, density_ratio: float) -> None:
         self.mass[self.intruder_row] = mass_kg

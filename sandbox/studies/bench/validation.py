@@ -1,4 +1,4 @@
-"""Errors against exact solutions: free fall, bouncing disc, settled column, elastic gas.
+"""Errors against exact solutions: free fall, bouncing disc, settled column, elastic gas, Janssen's column.
 
 Free fall against ½gt² (pymunk's integrator is first order: the error is ½g·t·dt exactly); a disc
 bouncing on a vibrating plate against the exact event-driven impact sequence; the resting overlap
@@ -244,10 +244,56 @@ def _elastic_gas(quick: bool) -> dict:
             "tolerance": {"max_energy_drift": 0.05}, "passed": worst < 0.05}
 
 
+def janssen_column(count: int, wall_overrides: dict, settle_s: float = 1.5) -> dict:
+    """The floor's share of a column's weight with the front/back walls present while it settles, against Janssen.
+
+    ``count`` discs of the shipped light scene's bed drop from their lattice under plain gravity (no gas, a tiny
+    intruder, frictionless side walls so only the front/back walls can carry weight) with ``wall_overrides``
+    (``box.front_back_*``) acting from the first step. Janssen's column carries ρ g λ (1 − e^(−h/λ)) on its floor,
+    λ = D/(2 μ_w K): a share λ/h (1 − e^(−h/λ)) of the weight.
+    """
+    from ...core.gas import NoGas
+    from ...core.scene import load_scene
+    from ...core.world import World
+
+    scene = load_scene("reverse_buoyancy_light", {
+        "beads.count": count, "settle_s": 0.0, "gas.model": "none", "box.friction": 0.0, "shaking.gamma": 1e-9,
+        "intruder.radius_m": 0.003, "intruder.start_depth": 0.0, "tracker.margin_m": 0.0, **wall_overrides})
+    world = World(scene, settle=False)
+    world.wall_friction = world._make_wall_friction()
+    world.set_gas(NoGas())
+    world.step(int(round(settle_s / world.dt)))
+    floor, load = world.walls[0], [0.0]
+
+    def add_floor_load(arbiter):
+        if floor in arbiter.shapes:
+            load[0] += abs(arbiter.total_impulse.y) / world.physics_dt
+
+    world.space.static_body.each_arbiter(add_floor_load)
+    weight = (sum(body.mass for body in world.beads) + world.intruder.mass) * G
+    height = world.probes.surface_height()
+    box = scene.box
+    length = box.cell_thickness_m / (2 * box.front_back_friction)
+    janssen = length / height * -math.expm1(-height / length)
+    return {"beads": count, "height_m": height, "screening_length_m": length, "floor_share": load[0] / weight,
+            "janssen_share": janssen, "error": load[0] / weight / janssen - 1}
+
+
+def _janssen(quick: bool) -> dict:
+    walls = {"box.front_back_friction": 0.5, "box.front_back_static": True, "box.front_back_load": "stress"}
+    rows = [janssen_column(count, walls) for count in ((150, 350) if quick else (150, 350, 700))]
+    kinetic = janssen_column(350, {**walls, "box.front_back_static": False})
+    worst = max(abs(row["error"]) for row in rows)
+    return {"rows": rows, "kinetic_floor_share": kinetic["floor_share"], "max_error": worst,
+            "tolerance": {"max_error": 0.1}, "passed": worst <= 0.1,
+            "note": "static walls pressing with the local vertical stress (the shipped wall model); kinetic-only walls "
+                    "carry nothing once the bed is at rest"}
+
+
 def run(quick: bool, out: Path) -> dict:
-    """Errors against exact solutions: free fall, bouncing disc, settled column, elastic gas."""
+    """Errors against exact solutions: free fall, bouncing disc, settled column, elastic gas, Janssen's column."""
     parts = {"free_fall": _free_fall(quick), "bouncing_disc": _bouncing_disc(quick),
-             "settled_column": _settled_column(quick), "elastic_gas": _elastic_gas(quick)}
+             "settled_column": _settled_column(quick), "elastic_gas": _elastic_gas(quick), "janssen": _janssen(quick)}
     return {**parts, "passed": all(p["passed"] for p in parts.values())}
 
 
@@ -257,4 +303,5 @@ def headline(r: dict) -> str:
             f"{r['bouncing_disc']['time_error_steps']:.2f} steps, velocities within "
             f"{100 * r['bouncing_disc']['velocity_error']:.2f} %; column overlap "
             f"{r['settled_column']['max_overlap_ratio']:.4f} r; elastic gas energy drift "
-            f"{100 * r['elastic_gas']['max_energy_drift']:.2f} %; passed: {r['passed']}")
+            f"{100 * r['elastic_gas']['max_energy_drift']:.2f} %; Janssen column within "
+            f"{100 * r['janssen']['max_error']:.1f} %; passed: {r['passed']}")
