@@ -55,6 +55,14 @@ def test_overhead_scaling_pareto_and_time_to_answer_are_well_formed(quick):
     assert overhead["identical_physics"], "the bare loop must integrate the same physics"
     assert math.isfinite(overhead["overhead_ratio"]) and overhead["overhead_ratio"] > 0
     assert overhead["sandbox_ms_per_step"] > 0 and overhead["bare_ms_per_step"] > 0
+    # both configurations, each with the spread of its repeats and the same physics as its bare loop
+    configurations = overhead["configurations"]
+    assert set(configurations) == {"vacuum", "field"} and configurations["vacuum"]["force_models"] == []
+    assert configurations["field"]["force_models"] == ["field", "walls"]
+    for c in configurations.values():
+        assert c["identical_physics"], c["scene"]
+        assert len(c["ratios"]) == c["repeats"] and c["ratio_min"] <= c["ratio_median"] <= c["ratio_max"]
+        assert c["ratio_median"] == c["overhead_ratio"] == sorted(c["ratios"])[len(c["ratios"]) // 2]
     rows = r["scaling"]["rows"]
     assert [row["discs"] for row in rows] == [101, 301]
     assert all(row["us_per_disc_step"] > 0 and row["bytes_per_disc"] > 0 for row in rows)

@@ -1,7 +1,20 @@
-"""The sandbox's step loop (drive, strobes, tracker, guards) against a bare space.step loop.
+"""The sandbox's step loop (drive, force models, guards, strobes, tracker) against a bare space.step loop.
 
-Two worlds built from one seed: the bare loop replays the same apparent gravity, so both integrate
-bit-for-bit the same physics (checked: ``identical_physics``) and only the sandbox's own work differs.
+Two configurations, each two worlds built from one seed, so both integrate bit-for-bit the same physics
+(checked: ``identical_physics``) and only the sandbox's own work differs:
+
+``vacuum``
+    the shipped heavy scene in vacuum: the bare loop replays the same apparent gravity around
+    ``space.step``.
+``field``
+    the shipped field scene (``reverse_buoyancy_light``: the resolved gas and the front/back walls, as
+    ``scenes/*.toml`` ship them): the bare loop applies the same force models by the simplest code there is
+    (read the bodies, zero the forces, each model's ``apply_step``, push, ``space.step``), on its own world's
+    Space.
+
+The repeats are interleaved in alternating order; each repeat's ratio is its sandbox time over the bare
+time next to it, and the case reports their min, median and max (one noisy repeat is told apart from a
+regression); ``overhead_ratio`` is the median.
 """
 
 from __future__ import annotations
@@ -15,63 +28,131 @@ import numpy as np
 from .runner import median_time
 
 NAME = "overhead"
+TARGET = 1.03
+NEVER_STOP = {"tracker.exit_cycles": 10_000_000, "duration_s": 1e6}
 
 
-def run(quick: bool, out: Path) -> dict:
-    """The sandbox's step loop (drive, strobes, tracker, guards) against a bare space.step loop."""
+def configurations(quick: bool) -> dict[str, tuple[str, dict]]:
+    """name -> (scene, overrides); quick: the smoke bed (bare, and with the shipped field scene's force models)."""
+    from .step_cost import FIELD_SCENE, smoke_with_force_models
+
+    if quick:
+        return {"vacuum": ("smoke", {}), "field": ("smoke", smoke_with_force_models())}
+    return {"vacuum": ("reverse_buoyancy_heavy_vacuum", {}), "field": (FIELD_SCENE, {})}
+
+
+def bare_loop(world, steps: int) -> float:
+    """``steps`` physics steps of ``world`` by the simplest code that gives its physics; returns the wall time (s).
+
+    The apparent gravity is computed before the clock starts (the strictest baseline); the force models, if any,
+    run as the pipeline runs them: read the bodies once, zero one force array, each model's ``apply_step``,
+    push once.
+    """
+    import pymunk.batch
+
+    from ...core.pipeline import BODY_FIELDS, StepState
+
+    space, dt, models = world.space, world.physics_dt, world.force_models
+    first = world.step_count * world.substeps
+    apparent = world.drive.apparent_gravity_at
+    gravities = [apparent((n + 0.5) * dt) for n in range(first, first + steps)]
+    step = space.step
+    if not models:
+        start = time.perf_counter()
+        for g in gravities:
+            space.gravity = (0.0, g)
+            step(dt)
+        return time.perf_counter() - start
+    state = StepState(world.batch_rows, dt)
+    forces = pymunk.batch.Buffer()
+    forces.set_float_buf(state.force.reshape(-1))
+    bodies = pymunk.batch.Buffer()
+    reads = any(model.reads_bodies for model in models)
+    start = time.perf_counter()
+    for n, g in enumerate(gravities, first):
+        if reads:
+            bodies.clear()
+            pymunk.batch.get_space_bodies(space, BODY_FIELDS, bodies)
+            state.bodies = np.frombuffer(bodies.float_buf(), dtype=np.float64).reshape(-1, 4)
+        state.force[:] = 0.0
+        state.step, state.g_eff, state.gravity = n, g, g
+        for model in models:
+            model.apply_step(state)
+        pymunk.batch.set_space_bodies(space, pymunk.batch.BodyFields.FORCE, forces)
+        space.gravity = (0.0, state.gravity)
+        step(dt)
+    return time.perf_counter() - start
+
+
+def measure(scene_name: str, overrides: dict, steps: int, repeats: int):
+    """One configuration: the sandbox's loop and the bare loop, interleaved ``repeats`` times (after an untimed
+    warm-up of each: numba's kernels loaded); returns the figures and the sandbox's world."""
     from ...core.experiment import Experiment
     from ...core.scene import load_scene
 
-    # Vacuum, so that a bare loop can replay the forcing exactly (the gas's force depends on the
-    # state; its cost is physics and reported apart as gas_probe_fraction).
-    scene = load_scene("smoke" if quick else "reverse_buoyancy_heavy_vacuum",
-                       {"tracker.exit_cycles": 10_000_000, "duration_s": 1e6})
-    # Two identical worlds from one seed: the bare loop replays the same apparent gravity, so both
-    # integrate bit-for-bit the same physics and only the sandbox's own work differs.
+    scene = load_scene(scene_name, {**overrides, **NEVER_STOP})
     experiment = Experiment(scene)
     bare_world = Experiment(scene).world
     world = experiment.world
-    steps = 2000 if quick else 4000  # quick: still ~0.1 s a repeat, so timer noise stays small
-    dt = world.dt
+    if world.frame != "container":
+        raise ValueError(f"overhead: {scene_name} runs in the {world.frame} frame; the bare loop replays the "
+                         "container frame only")
+    physics_steps = steps * world.substeps
 
-    def sandbox_loop():
-        experiment.advance_to(world.step_count + steps)
+    def sandbox_loop(count=steps):
+        experiment.advance_to(world.step_count + count)
 
-    def bare_loop():
-        space, n0 = bare_world.space, bare_world.step_count
-        gravities = [(0.0, world.drive.apparent_gravity_at((n + 0.5) * dt)) for n in range(n0, n0 + steps)]
-        step = space.step
-        start = time.perf_counter()
-        for gravity in gravities:
-            space.gravity = gravity
-            step(dt)
-        bare_world.step_count += steps
-        return time.perf_counter() - start
+    def bare(count=steps):
+        wall = bare_loop(bare_world, count * world.substeps)
+        bare_world.step_count += count
+        return wall
 
-    repeats = 5 if quick else 9
+    sandbox_loop(10), bare(10)
     sandbox_times, bare_times = [], []
     for k in range(repeats):  # interleaved, in alternating order, so both see the same machine state
         if k % 2:
-            bare_times.append(bare_loop())
+            bare_times.append(bare())
             sandbox_times.append(median_time(sandbox_loop, 1, warmup=0)[0])
         else:
             sandbox_times.append(median_time(sandbox_loop, 1, warmup=0)[0])
-            bare_times.append(bare_loop())
-    ratio = statistics.median(sandbox_times) / statistics.median(bare_times)
-    same = world.intruder.position == bare_world.intruder.position
+            bare_times.append(bare())
+    ratios = [s / b for s, b in zip(sandbox_times, bare_times)]
+    same = (world.intruder.position == bare_world.intruder.position and world.halted is None
+            and world.step_count == bare_world.step_count)
+    bare_step = statistics.median(bare_times) / physics_steps
+    ratio = statistics.median(ratios)
+    return {"scene": scene.name, "overrides": overrides, "force_models": [m.name for m in world.force_models],
+            "beads": len(world.beads), "steps_per_repeat": physics_steps, "repeats": repeats,
+            "sandbox_ms_per_step": 1e3 * statistics.median(sandbox_times) / physics_steps,
+            "bare_ms_per_step": 1e3 * bare_step, "overhead_ratio": ratio, "ratio_min": min(ratios),
+            "ratio_median": ratio, "ratio_max": max(ratios), "ratios": ratios, "identical_physics": bool(same),
+            "target": TARGET, "passed": ratio <= TARGET and bool(same)}, world
+
+
+def run(quick: bool, out: Path) -> dict:
+    """The sandbox's step loop (drive, force models, guards, strobes, tracker) against a bare space.step loop."""
     from ...core.gas import SolidVelocityProbe
 
+    # quick: still ~0.1 s a repeat for the bare bed, so timer noise stays small
+    steps = {"vacuum": 2000 if quick else 4000, "field": 300 if quick else 4000}
+    repeats = 5 if quick else 9
+    results, worlds = {}, {}
+    for name, (scene, overrides) in configurations(quick).items():
+        results[name], worlds[name] = measure(scene, overrides, steps[name], repeats)
+    vacuum, world = results["vacuum"], worlds["vacuum"]
+    # the uniform gas's one probe of the solid's velocity, against the vacuum bed's bare step
     probe = SolidVelocityProbe(world.space, np.append(world.bead_rows, world.intruder_row),
-                               np.append(world.bead_radii, scene.intruder.radius_m), world.batch_rows).mean_vertical_velocity
+                               np.append(world.bead_radii, world.scene.intruder.radius_m),
+                               world.batch_rows).mean_vertical_velocity
     probe_s = median_time(lambda: [probe() for _ in range(1000)], 3)[0] / 1000
-    bare_step = statistics.median(bare_times) / steps
-    return {"scene": scene.name, "beads": len(world.beads), "steps_per_repeat": steps, "repeats": repeats,
-            "sandbox_ms_per_step": 1e3 * statistics.median(sandbox_times) / steps,
-            "bare_ms_per_step": 1e3 * bare_step, "overhead_ratio": ratio, "identical_physics": bool(same),
-            "gas_probe_us": 1e6 * probe_s, "gas_probe_fraction": probe_s / bare_step,
-            "target": 1.03, "passed": ratio <= 1.03 and bool(same)}
+    vacuum["gas_probe_us"] = 1e6 * probe_s
+    vacuum["gas_probe_fraction"] = probe_s / (vacuum["bare_ms_per_step"] / 1e3)
+    return {**vacuum, "configurations": results, "passed": all(r["passed"] for r in results.values())}
 
 
 def headline(r: dict) -> str:
     """One line for the terminal."""
-    return f"overhead_ratio {r['overhead_ratio']:.3f} (target <= {r['target']})"
+    return "; ".join(f"{name} ({c['scene']}): overhead_ratio {c['overhead_ratio']:.3f} "
+                     f"[{c['ratio_min']:.3f}-{c['ratio_max']:.3f} over {c['repeats']} repeats]"
+                     f"{'' if c['identical_physics'] else ' PHYSICS DIFFERS'}"
+                     for name, c in r["configurations"].items()) + f" (target <= {r['target']})"
