@@ -44,6 +44,7 @@ _EXPORTS = {
     "Experiment": "sandbox.core.experiment",
     "InputError": "sandbox.core.errors",
     "NumericalError": "sandbox.core.errors",
+    "ExecutorError": "sandbox.core.errors",
 }
 
 __all__ = [
@@ -51,12 +52,12 @@ __all__ = [
     "load_scene", "scene_from_dict", "shipped_scenes", "Scene",
     "run", "sweep", "measure", "check", "fit_line", "model",
     "RunSummary", "Trajectory", "ModelPrediction", "LineFit", "Measurement", "CheckResult",
-    "Experiment", "InputError", "NumericalError",
+    "Experiment", "InputError", "NumericalError", "ExecutorError",
 ]
 
 if TYPE_CHECKING:  # for type checkers and editors; at run time the names load lazily
     from .api import check, fit_line, measure, model, run, sweep
-    from .core.errors import InputError, NumericalError
+    from .core.errors import ExecutorError, InputError, NumericalError
     from .core.experiment import Experiment
     from .core.model import LineFit, ModelPrediction
     from .core.scene import Scene, load_scene, scene_from_dict, shipped_scenes

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .core.errors import EXIT_INPUT, EXIT_NUMERICAL, InputError, NumericalError
+from .core.errors import EXIT_EXECUTOR, EXIT_INPUT, EXIT_NUMERICAL, ExecutorError, InputError, NumericalError
 
 
 class _Parser(argparse.ArgumentParser):
@@ -230,6 +230,9 @@ def main(argv: list[str] | None = None) -> int:
         # the reader left (`sandbox list | head -1`): stop quietly, as command-line tools do
         _silence_stdout()
         return 141  # 128 + SIGPIPE, what a shell reports for a tool killed by the pipe
+    except ExecutorError as exc:  # workers or the scheduler lost: not the input, not the physics; resumable
+        print(f"sandbox: {exc}", file=sys.stderr)
+        return EXIT_EXECUTOR
     except KeyboardInterrupt:
         print("sandbox: interrupted", file=sys.stderr)
         return 130
@@ -654,7 +657,7 @@ def cmd_stress(args) -> int:
 
     overrides = parse_overrides(args.overrides)
     load_scene("smoke", overrides)  # refuse a bad --set before any cell runs
-    with _in_cli_words({"cells": "stress cells", "out": "--out"}):
+    with _in_cli_words({"cells": "stress cells", "out": "--out", "workers": "--workers"}):
         summary = run_stress(args.out, quick=args.quick, workers=args.workers, progress=not args.quiet,
                              overrides=overrides, allow_long=args.allow_long)
     print(f"{summary['stable']} of {summary['valid']} valid cells finished cleanly "

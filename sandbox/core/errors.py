@@ -7,6 +7,9 @@
 * :class:`NumericalError` (exit 3): the integration broke at run time (NaN, discs escaping
   the box, runaway overlap or energy). Raised by the guards; carries diagnostics, and the run's
   :class:`~sandbox.core.summary.RunSummary` up to that point when :func:`sandbox.run` raised it.
+* :class:`ExecutorError` (exit 4): the workers or the Dask scheduler running a sweep's or a
+  measurement's runs went away mid-run (a worker killed, the scheduler gone). Nothing physical
+  failed: the runs that finished are recorded and the same call resumes with the others.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ if TYPE_CHECKING:
 
 EXIT_INPUT = 2
 EXIT_NUMERICAL = 3
+EXIT_EXECUTOR = 4
 
 
 class InputError(ValueError):
@@ -58,3 +62,16 @@ class NumericalError(RuntimeError):
         super().__init__(message)
         self.diagnostics = diagnostics or {}
         self.summary: RunSummary | None = None
+
+
+class ExecutorError(RuntimeError):
+    """The workers or the scheduler were lost mid-run (not the runs themselves): one line, resumable.
+
+    ``runs``: what finished before (a list of :class:`~sandbox.core.summary.RunSummary`, or of
+    :class:`~sandbox.studies.measure.Measurement` for a sweep to a precision); their results are in the
+    call's ``out`` when it has one, and calling again with the same arguments runs only the others.
+    """
+
+    def __init__(self, message: str, runs: list | None = None):
+        super().__init__(message)
+        self.runs = list(runs or [])

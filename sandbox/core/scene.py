@@ -321,6 +321,9 @@ TOP_DOCS = {
 }
 
 
+_SEED_MARK = -918273645  # a value no valid seed takes: where the seed goes in the hashed text
+
+
 @dataclass(frozen=True)
 class Scene:
     """A complete, validated scene. Build with :func:`load_scene` or :func:`scene_from_dict`."""
@@ -356,6 +359,14 @@ class Scene:
     @property
     def content_hash(self) -> str:
         """SHA-256 (first 16 hex digits) of the resolved fields: equal hashes, equal physics."""
+        return self.seed_hashes([self.seed])[0]
+
+    def seed_hashes(self, seeds) -> list[str]:
+        """The :attr:`content_hash` of this scene at each of ``seeds``, without building a scene per seed.
+
+        A sweep identifies each run by it (its resolved physics, not how its fields were spelled), and
+        plans 100 000 seeds in a moment this way.
+        """
         fields = self.to_dict()
         box = fields["box"]
         if not box["front_back_friction"]:  # off, the cell's thickness changes nothing: hashes of
@@ -365,8 +376,9 @@ class Scene:
         for key, default in (("front_back_static", False), ("front_back_load", "contacts")):
             if box[key] == default or "front_back_friction" not in box:
                 del box[key]
-        blob = json.dumps(fields, sort_keys=True, separators=(",", ":"))
-        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+        fields["seed"] = _SEED_MARK
+        head, tail = json.dumps(fields, sort_keys=True, separators=(",", ":")).split(f'"seed":{_SEED_MARK}')
+        return [hashlib.sha256(f'{head}"seed":{int(seed)}{tail}'.encode()).hexdigest()[:16] for seed in seeds]
 
     def drive(self) -> _drive.Drive:
         s = self.shaking

@@ -11,8 +11,9 @@ did not finish cleanly (a guard tripped, or it could not start) or gave neither 
 measurement: leaving it out would bias the mean towards the seeds that behaved, so
 :func:`measure` raises :class:`~sandbox.core.errors.NumericalError` with the answer over the seeds
 before it (``stop_reason`` ``seed_failed``; ``sandbox measure`` prints it and exits 3). A worker
-that died (rather than the seed's run) also ends it, but is not recorded, so a resumed
-measurement runs that seed again.
+that died, or a Dask scheduler gone or left without workers (rather than the seed's run), ends it
+with :class:`~sandbox.core.errors.ExecutorError` (exit 4): that seed is not recorded, so the next
+call runs it again.
 
 **The stop rule**, decided after each seed *in seed order*: the answer over the first ``k`` seeds
 is evaluated only once all ``k`` have finished, whichever finished first. With ``h`` the 95 %
@@ -31,43 +32,45 @@ half-width of the mean of ``k`` seed velocities (``t(0.975, k − 1) · sd / √
 deterministic, so the answer (the seeds used, every velocity, the mean and its interval) is the same
 for any number of workers, locally or on Dask, and when resumed from ``out``. With ``N`` workers up
 to ``N`` seeds run at once, ahead of the first unfinished one; when the rule stops, no new seed is
-started and the ones running are cancelled (local workers are terminated; on Dask the futures are
+started and the ones running are cancelled (local workers are killed; on Dask the futures are
 cancelled, and a task a worker has already begun finishes there and is dropped). Seeds beyond the
-stop that had already finished are recorded in ``out`` (they are good runs) but not pooled.
+stop that had already finished are recorded in ``out`` (they are good runs) but not pooled. The
+seeds run on :mod:`sandbox.studies.tasks`' runner, the one sweeps use; :func:`pool_streams` runs
+several conditions at once (``sandbox sweep --precision``: every density ratio) over the same workers.
 
 **Resumable** with ``out``: the sweep's files (``results.csv`` with one line per finished seed, the
 same format and task ids as ``sandbox sweep SCENE --ratios <the scene's ratio>``; ``summaries/``;
-``trajectories/``) plus ``measure.json``, the answer. Calling it again reads the recorded seeds back
-instead of running them.
+``trajectories/``; ``sweep.json``, which also names the density ratio measured) plus ``measure.json``,
+the answer. Calling it again reads the recorded seeds back instead of running them; a folder of
+another condition, or of the measurement of another ratio, is refused (:mod:`sandbox.studies.store`).
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-import multiprocessing
 import numbers
-import os
-import signal
 import time
-import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from multiprocessing.connection import wait as wait_for
 from pathlib import Path
 from typing import Any
 
 from scipy import stats
 
 from ..core import budget
-from ..core.errors import InputError, NumericalError, invalid
-from ..core.outputs import clean_for_json, output_dir, write_json
+from ..core.errors import ExecutorError, NumericalError, invalid
+from ..core.outputs import clean_for_json, write_json
 from ..core.progress import Progress
 from ..core.scene import Scene, load_scene
 from ..core.summary import RunSummary
+from .plan import Condition, plan_conditions, run_task, summary_of
+from .store import Store, open_store
+from .tasks import LocalRunner, check_executor, open_runner
 
 MIN_SEEDS = 3  # fewest seeds before the rule may stop on precision or still (a t-interval of 2 seeds is a fluke)
 DEFAULT_MAX_SEEDS = 100  # the heavy scene's ±10 % takes some 60 (its velocity scatters ±40 % seed to seed)
+LocalWorkers = LocalRunner  # the name the benchmarks' peers know it by
 
 
 # ----------------------------------------------------------------------------- pooling and the rule
@@ -120,177 +123,6 @@ def decide(values: list[float], precision: float, still_below_mm_s: float, max_s
     return "max_seeds" if k >= max_seeds else None
 
 
-# ----------------------------------------------------------------------------- executors
-def _worker_main(conn) -> None:
-    """A local worker: run (key, function, argument) jobs from the pipe until it closes."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle: it terminates us
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a cancelled seed just ends (not the CLI's handler: a traceback)
-    while True:
-        try:
-            job = conn.recv()
-        except (EOFError, OSError):
-            return
-        if job is None:
-            return
-        key, fn, arg = job
-        try:
-            reply = (key, True, fn(arg))
-        except Exception as exc:  # reported, the worker lives on
-            reply = (key, False, f"{exc.__class__.__name__}: {exc}")
-        try:
-            conn.send(reply)
-        except (OSError, ValueError):
-            return
-
-
-class LocalWorkers:
-    """``workers`` persistent local processes, one job each at a time; :meth:`cancel` terminates the busy ones.
-
-    (A :class:`concurrent.futures.ProcessPoolExecutor` cannot stop a job that has started.)
-    """
-
-    def __init__(self, workers: int):
-        self.workers = workers
-        self.name = f"local x{workers}"
-        self._context = multiprocessing.get_context()  # the platform's default, as the sweep's pool
-        self._idle: list[tuple[Any, Any]] = []  # (process, connection)
-        self._busy: dict[Any, tuple[Any, Any, Any]] = {}  # key -> (process, connection, job)
-        self._started = 0
-
-    @property
-    def capacity(self) -> int:
-        return self.workers
-
-    @property
-    def running(self) -> int:
-        return len(self._busy)
-
-    def _worker(self):
-        if self._idle:
-            return self._idle.pop()
-        parent, child = self._context.Pipe()
-        process = self._context.Process(target=_worker_main, args=(child,), daemon=True,
-                                        name=f"sandbox-measure-{self._started}")
-        process.start()
-        child.close()
-        self._started += 1
-        return process, parent
-
-    def submit(self, key, fn: Callable, arg) -> None:
-        process, conn = self._worker()
-        conn.send((key, fn, arg))
-        self._busy[key] = (process, conn, (fn, arg))
-
-    def wait(self) -> list[tuple[Any, bool, Any]]:
-        """Block until at least one job is done: [(key, ok, result or error text)]."""
-        if not self._busy:
-            return []
-        by_conn = {conn: key for key, (_, conn, _) in self._busy.items()}
-        by_sentinel = {process.sentinel: key for key, (process, _, _) in self._busy.items()}
-        ready = wait_for(list(by_conn) + list(by_sentinel))
-        done, keys = [], set()
-        for item in ready:
-            key = by_conn.get(item, by_sentinel.get(item))
-            if key in keys:
-                continue
-            process, conn, _ = self._busy[key]
-            try:
-                if not conn.poll():
-                    raise EOFError
-                got_key, ok, result = conn.recv()
-            except (EOFError, OSError):  # the worker died without answering (killed, out of memory)
-                process.join(timeout=5)
-                conn.close()
-                del self._busy[key]
-                keys.add(key)
-                done.append((key, False, f"worker died (exit code {process.exitcode})"))
-                continue
-            del self._busy[key]
-            keys.add(key)
-            self._idle.append((process, conn))
-            done.append((got_key, ok, result))
-        return done
-
-    def cancel(self) -> int:
-        """Terminate the workers still running a job; how many were cancelled."""
-        cancelled = len(self._busy)
-        for process, _conn, _ in self._busy.values():
-            process.terminate()
-        for process, conn, _ in self._busy.values():
-            process.join(timeout=10)
-            if process.is_alive():  # pragma: no cover - SIGTERM ignored
-                process.kill()
-                process.join()
-            conn.close()
-        self._busy.clear()
-        return cancelled
-
-    def close(self) -> None:
-        self.cancel()
-        for _process, conn in self._idle:
-            try:
-                conn.send(None)
-            except (OSError, ValueError):
-                pass
-            conn.close()
-        for process, _ in self._idle:
-            process.join(timeout=10)
-            if process.is_alive():  # pragma: no cover
-                process.terminate()
-                process.join()
-        self._idle.clear()
-
-
-class DaskWorkers:
-    """The same interface on a Dask scheduler: as many jobs in flight as the cluster has worker threads."""
-
-    def __init__(self, client, own: bool, name: str):
-        self.client = client
-        self.own = own
-        self.name = name
-        self._token = uuid.uuid4().hex[:8]  # keys unique to this call: a cancelled task of an earlier one may still run
-        self._futures: dict[Any, Any] = {}
-
-    @property
-    def capacity(self) -> int:
-        return max(1, sum(self.client.nthreads().values()))
-
-    @property
-    def running(self) -> int:
-        return len(self._futures)
-
-    def submit(self, key, fn: Callable, arg) -> None:
-        self._futures[key] = self.client.submit(fn, arg, key=f"sandbox-measure-{self._token}-{key}", pure=False)
-
-    def wait(self) -> list[tuple[Any, bool, Any]]:
-        from distributed import wait as dask_wait
-
-        if not self._futures:
-            return []
-        dask_wait(list(self._futures.values()), return_when="FIRST_COMPLETED")
-        done = []
-        for key, future in list(self._futures.items()):
-            if future.done():
-                del self._futures[key]
-                try:
-                    done.append((key, True, future.result()))
-                except Exception as exc:  # the worker itself failed or died
-                    done.append((key, False, f"worker failed: {exc.__class__.__name__}: {exc}"))
-        return done
-
-    def cancel(self) -> int:
-        cancelled = len(self._futures)
-        if self._futures:
-            self.client.cancel(list(self._futures.values()))
-        self._futures.clear()
-        return cancelled
-
-    def close(self) -> None:
-        self.cancel()
-        if self.own:
-            self.client.close()
-
-
 # ----------------------------------------------------------------------------- the loop
 @dataclass(frozen=True)
 class SeedResult:
@@ -316,83 +148,159 @@ def seed_value(seed: int, velocity: float | None, transit: float | None, status:
     return SeedResult(seed, None, None, "no velocity: fewer than two strobe samples", "failed", summary)
 
 
+@dataclass
+class Stream:
+    """One condition measured seed by seed: its first seed, its "still" half-width, how to run and read a seed.
+
+    ``job(seed)`` gives the (function, argument) a worker runs; ``finish(seed, ok, result)`` turns what
+    came back into a :class:`SeedResult` (and records it); ``known`` are seeds already done.
+    """
+
+    first_seed: int
+    still_below_mm_s: float
+    job: Callable[[int], tuple[Callable, Any]]
+    finish: Callable[[int, bool, Any], SeedResult]
+    known: dict[int, SeedResult] = field(default_factory=dict)
+
+
+class _Pool:
+    """A stream's progress through its seeds: the prefix pooled so far and the stop rule's verdict."""
+
+    def __init__(self, stream: Stream):
+        self.stream = stream
+        self.results: dict[int, SeedResult] = dict(stream.known)
+        self.values: list[float] = []
+        self.used: list[SeedResult] = []
+        self.history: list[dict] = []
+        self.stop: str | None = None
+        self.failure: SeedResult | None = None
+        self.next_index = 0
+        self.ran_now = 0
+        self.cancelled = 0
+        self.in_flight: set[int] = set()
+        self.wall_time_s = 0.0
+
+    def advance(self, precision: float, max_seeds: int, min_seeds: int, start: float) -> None:
+        """Pool the finished prefix, in seed order, until the rule stops or a seed is missing."""
+        first = self.stream.first_seed
+        while self.stop is None and len(self.used) < max_seeds and first + len(self.used) in self.results:
+            result = self.results[first + len(self.used)]
+            if result.velocity_mm_s is None:
+                self.failure, self.stop = result, "lost" if result.status == "lost" else "seed_failed"
+                break
+            self.used.append(result)
+            self.values.append(result.velocity_mm_s)
+            mean, half = pooled(self.values)
+            self.history.append({"seeds": len(self.values), "velocity_mm_s": mean, "ci95_mm_s": half,
+                                 "rel_ci95": relative(mean, half), "wall_time_s": time.perf_counter() - start})
+            self.stop = decide(self.values, precision, self.stream.still_below_mm_s, max_seeds, min_seeds)
+        if self.stop is not None:
+            self.wall_time_s = time.perf_counter() - start
+
+    def summary(self) -> dict:
+        first, pooled_seeds = self.stream.first_seed, {r.seed for r in self.used}
+        extra = sorted(s for s in self.results if s >= first + len(self.used) and s not in pooled_seeds
+                       and (self.failure is None or s != self.failure.seed))
+        return {"stop": self.stop, "used": self.used, "values": self.values, "history": self.history,
+                "failure": self.failure, "wall_time_s": self.wall_time_s, "ran_now": self.ran_now,
+                "cancelled": self.cancelled, "unpooled_seeds": extra}
+
+
+def pool_streams(executor, streams: Sequence[Stream], *, precision: float, max_seeds: int,
+                 min_seeds: int = MIN_SEEDS, progress: Progress | None = None) -> list[dict]:
+    """Run every stream's seeds on ``executor`` until :func:`decide` stops each, each pooled in its seed order.
+
+    The executor (a :mod:`~sandbox.studies.tasks` runner) is kept full: the next seed goes to the stream
+    with the fewest seeds started, so the streams advance together and one that stops frees its workers
+    for the others (its seeds still running are cancelled). Each stream's answer depends only on its
+    own first seeds, never on which finished first. Returns one dict per stream (the pooled results and
+    bookkeeping); the executor is left with nothing running.
+    """
+    pools = [_Pool(stream) for stream in streams]
+    start = time.perf_counter()
+    try:
+        while True:
+            for index, pool in enumerate(pools):
+                if pool.stop is None:
+                    pool.advance(precision, max_seeds, min_seeds, start)
+                    if pool.stop is not None and pool.in_flight and any(p.stop is None for p in pools):
+                        pool.cancelled += executor.cancel([(index, seed) for seed in pool.in_flight])
+                        pool.in_flight.clear()
+            active = [index for index, pool in enumerate(pools) if pool.stop is None]
+            if not active:
+                break
+            while executor.running < executor.capacity:
+                behind = [(pools[i].next_index, i) for i in active if pools[i].next_index < max_seeds]
+                if not behind:
+                    break
+                index = min(behind)[1]
+                pool = pools[index]
+                seed = pool.stream.first_seed + pool.next_index
+                pool.next_index += 1
+                if seed not in pool.results:
+                    executor.submit((index, seed), *pool.stream.job(seed))
+                    pool.in_flight.add(seed)
+            if progress is not None:
+                _draw(progress, pools, executor.running, precision, max_seeds, min_seeds)
+            if not executor.running:  # cannot happen: an unstopped stream always has a seed to run or pool
+                raise RuntimeError("measure: no seed to run and no answer")
+            for (index, seed), ok, raw in executor.wait():
+                pool = pools[index]
+                pool.in_flight.discard(seed)
+                pool.results[seed] = pool.stream.finish(seed, ok, raw)
+                pool.ran_now += 1
+    finally:
+        for pool in pools:
+            pool.cancelled += len(pool.in_flight)
+            pool.in_flight.clear()
+        executor.cancel()
+    if progress is not None:
+        _draw(progress, pools, 0, precision, max_seeds, min_seeds)
+    return [pool.summary() for pool in pools]
+
+
 def pool_seeds(executor, *, first_seed: int, precision: float, max_seeds: int, still_below_mm_s: float,
                job: Callable[[int], tuple[Callable, Any]], finish: Callable[[int, bool, Any], SeedResult],
                known: dict[int, SeedResult] | None = None, progress: Progress | None = None,
                min_seeds: int = MIN_SEEDS) -> dict:
-    """Run seeds ``first_seed, first_seed + 1, ...`` on ``executor`` until :func:`decide` stops, in seed order.
-
-    ``job(seed)`` gives the (function, argument) a worker runs; ``finish(seed, ok, result)`` turns
-    what came back into a :class:`SeedResult` (and records it); ``known`` are seeds already done.
-    Returns the pooled results and bookkeeping; the executor is left with nothing running.
-    """
-    results: dict[int, SeedResult] = dict(known or {})
-    start = time.perf_counter()
-    values: list[float] = []
-    used: list[SeedResult] = []
-    history: list[dict] = []
-    stop: str | None = None
-    failure: SeedResult | None = None
-    ran_now = 0
-    next_index = 0
-    cancelled = 0
-    try:
-        while True:
-            while len(used) < max_seeds and first_seed + len(used) in results:  # the prefix, in seed order
-                result = results[first_seed + len(used)]
-                if result.velocity_mm_s is None:
-                    failure, stop = result, "seed_failed"
-                    break
-                used.append(result)
-                values.append(result.velocity_mm_s)
-                mean, half = pooled(values)
-                history.append({"seeds": len(values), "velocity_mm_s": mean, "ci95_mm_s": half,
-                                "rel_ci95": relative(mean, half), "wall_time_s": time.perf_counter() - start})
-                stop = decide(values, precision, still_below_mm_s, max_seeds, min_seeds)
-                if stop:
-                    break
-            if not stop:
-                capacity = executor.capacity
-                while executor.running < capacity and next_index < max_seeds:
-                    seed = first_seed + next_index
-                    next_index += 1
-                    if seed not in results:
-                        executor.submit(seed, *job(seed))
-            if progress is not None:
-                _draw(progress, history, 0 if stop else executor.running, precision, max_seeds, min_seeds,
-                      stop is not None)
-            if stop:
-                break
-            for seed, ok, raw in executor.wait():
-                results[seed] = finish(seed, ok, raw)
-                ran_now += 1
-    finally:
-        cancelled = executor.cancel()
-    wall = time.perf_counter() - start
-    pooled_seeds = {r.seed for r in used}
-    extra = sorted(s for s in results if s >= first_seed + len(used) and s not in pooled_seeds
-                   and (failure is None or s != failure.seed))
-    return {"stop": stop, "used": used, "values": values, "history": history, "failure": failure,
-            "wall_time_s": wall, "ran_now": ran_now, "cancelled": cancelled, "unpooled_seeds": extra}
+    """One stream of :func:`pool_streams`: seeds ``first_seed, first_seed + 1, ...`` until the rule stops."""
+    stream = Stream(first_seed, still_below_mm_s, job, finish, dict(known or {}))
+    return pool_streams(executor, [stream], precision=precision, max_seeds=max_seeds, min_seeds=min_seeds,
+                        progress=progress)[0]
 
 
-def _draw(bar: Progress, history: list[dict], running: int, precision: float, max_seeds: int, min_seeds: int,
-          final: bool) -> None:
-    k = len(history)
-    if not history or history[-1]["ci95_mm_s"] is None:
-        projected = min_seeds
-        note = f"{k} seed{'' if k == 1 else 's'}"
+def _projected(pool: _Pool, precision: float, max_seeds: int, min_seeds: int) -> float:
+    """Seeds this stream will take if its spread holds (the half-width shrinks as 1/√k)."""
+    k = len(pool.history)
+    if pool.stop is not None:
+        return k
+    if not pool.history or pool.history[-1]["ci95_mm_s"] is None:
+        return max(min_seeds, k + 1)
+    rel = pool.history[-1]["rel_ci95"]
+    projected = k if rel is None or rel <= precision else k * (rel / precision) ** 2
+    return min(max_seeds, max(projected, k + 1))
+
+
+def _draw(bar: Progress, pools: list[_Pool], running: int, precision: float, max_seeds: int,
+          min_seeds: int) -> None:
+    done = sum(len(pool.history) for pool in pools)
+    if len(pools) == 1:
+        history, k = pools[0].history, len(pools[0].history)
+        if not history or history[-1]["ci95_mm_s"] is None:
+            note = f"{k} seed{'' if k == 1 else 's'}"
+        else:
+            h = history[-1]
+            rel = h["rel_ci95"]
+            share = f"±{100 * rel:.0f} %" if rel is not None and math.isfinite(rel) else "±inf %"
+            note = (f"{k} seeds: {format_interval(h['velocity_mm_s'], h['ci95_mm_s'])} mm/s ({share}, "
+                    f"target ±{100 * precision:g} %)")
     else:
-        h = history[-1]
-        rel = h["rel_ci95"]
-        # seeds needed if the spread holds: the half-width shrinks as 1/√k
-        projected = k if rel is None or rel <= precision else k * (rel / precision) ** 2
-        share = f"±{100 * rel:.0f} %" if rel is not None and math.isfinite(rel) else "±inf %"
-        note = f"{k} seeds: {format_interval(h['velocity_mm_s'], h['ci95_mm_s'])} mm/s ({share}, target ±{100 * precision:g} %)"
+        answered = sum(pool.stop is not None for pool in pools)
+        note = f"{answered}/{len(pools)} answered, {done} seeds pooled (target ±{100 * precision:g} %)"
     if running:
         note += f", {running} running"
-    bar.total = max(1e-12, min(max_seeds, max(projected, k + (0 if final else 1))))
-    bar.update(k, note, force=True)
+    bar.total = max(1e-12, sum(_projected(pool, precision, max_seeds, min_seeds) for pool in pools))
+    bar.update(done, note, force=True)
 
 
 # ----------------------------------------------------------------------------- the answer
@@ -442,17 +350,14 @@ class Measurement:
         return clean_for_json(out)
 
 
-def _check_args(precision, max_seeds, workers, dask) -> None:
+def check_precision(precision, max_seeds) -> tuple[float, int]:
+    """``precision`` and ``max_seeds`` checked: (float, int)."""
     if isinstance(precision, bool) or not isinstance(precision, numbers.Real) or not (
             math.isfinite(precision) and precision > 0):
         raise invalid("precision", precision, "a finite number > 0 (the target half-width over |mean|, 0.1: ±10 %)")
     if isinstance(max_seeds, bool) or not isinstance(max_seeds, numbers.Integral) or max_seeds < MIN_SEEDS:
         raise invalid("max_seeds", max_seeds, f"an integer >= {MIN_SEEDS}")
-    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, numbers.Integral) or workers < 1):
-        raise invalid("workers", workers, "an integer >= 1")
-    if workers is not None and dask is not None:
-        raise InputError("workers and dask: give one of them, not both (dask runs on the scheduler's workers)",
-                         field="dask", value=dask, detail="give workers or a Dask scheduler, not both")
+    return float(precision), int(max_seeds)
 
 
 def measure(scene: Scene | str | Path, *, precision: float = 0.1, workers: int | None = None, dask=None,
@@ -468,98 +373,112 @@ def measure(scene: Scene | str | Path, *, precision: float = 0.1, workers: int |
     gives its ``velocity_mm_s``, or its ``transit_velocity_mm_s`` when it has no fitted one. The
     answer is the same for any number of workers and on Dask (the rule is decided in seed order;
     see :mod:`sandbox.studies.measure`). ``out``: a directory for ``results.csv`` (the sweep's
-    format), ``summaries/``, ``trajectories/`` and ``measure.json``; calling again with the same
-    arguments reads the recorded seeds back instead of rerunning them. ``progress``: a bar on
-    stderr (terminal only) with the seeds done, the current interval and the target.
+    format), ``summaries/``, ``trajectories/``, ``sweep.json`` and ``measure.json``; calling again
+    with the same arguments reads the recorded seeds back instead of rerunning them (a folder holding
+    another condition, or the measurement of another density ratio, is refused). ``progress``: a bar
+    on stderr (terminal only) with the seeds done, the current interval and the target.
 
     Bad arguments raise :class:`InputError` before anything runs or is written. A seed whose run
     tripped a guard (or failed, or gave no velocity) ends the measurement with
     :class:`NumericalError`; its ``measurement`` attribute is the answer over the seeds before it.
+    Workers or a scheduler lost mid-run raise :class:`~sandbox.core.errors.ExecutorError` (the seeds
+    that finished are recorded in ``out``: calling again resumes).
     """
-    from ..core.model import predict
-    from .sweep import SweepLock, plan
-
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
-    _check_args(precision, max_seeds, workers, dask)
-    precision, max_seeds = float(precision), int(max_seeds)
+    precision, max_seeds = check_precision(precision, max_seeds)
+    workers = check_executor(workers, dask)
     ratio = scene.intruder.density_ratio
-    prediction = predict(scene.shaking.gamma, scene.model.nu0_per_s, ratio, scene.shaking.frequency_hz)
-    still_below = precision * abs(prediction.F_mm_s)
-    tasks = {}
-
-    def task_of(seed: int):
-        if seed not in tasks:
-            tasks[seed] = plan(scene, [ratio], [seed], {})[0]
-        return tasks[seed]
-
-    task_of(scene.seed)  # validates the scene's rebuild before anything runs
-    # bounded work: one seed's run, and max_seeds of them over the workers, must finish within the limit
-    parallel = 1 if dask is not None else int(workers or os.cpu_count() or 1)
-    budget.check_many([(budget.run_work(scene), max_seeds)], parallel, allow_long, count_field="max_seeds",
-                      count_value=max_seeds)
+    seeds = list(range(scene.seed, scene.seed + max_seeds))
+    conditions = plan_conditions(scene, [ratio], seeds, {})  # validates the scene's rebuild before anything runs
     with contextlib.ExitStack() as stack:
-        if out is not None:
-            out = Path(out)
-            if out.exists() and not out.is_dir():
-                raise InputError(f"out = {str(out)!r}: exists and is not a directory", field="out",
-                                 value=str(out), detail="exists and is not a directory")
-            stack.enter_context(output_dir(out))  # an unwritable out is one line; a failed start leaves no folder
-            stack.callback(SweepLock(out).acquire().release)  # one measurement or sweep per folder at a time
-        return _measure_into(scene, out, task_of, precision, max_seeds, still_below, prediction, workers, dask,
-                             progress)
-
-
-def _measure_into(scene, out, task_of, precision, max_seeds, still_below, prediction, workers, dask,
-                  progress) -> Measurement:
-    """:func:`measure` once its work is checked and ``out`` (if any) is made and locked."""
-    from .sweep import ResultsFile, _dask_client, _record, _recorded_summary, _summary_of, run_task
-
-    known: dict[int, SeedResult] = {}
-    results = None
-    if out is not None:
-        results = ResultsFile(out / "results.csv")
-        recorded = {row["task_id"]: row for row in results.load()}
-        for k in range(max_seeds):
-            task = task_of(scene.seed + k)
-            if task.task_id in recorded:
-                summary = _recorded_summary(out, task, recorded[task.task_id])
-                known[scene.seed + k] = _seed_of_summary(scene.seed + k, summary)
-    if dask is not None:
-        client = _dask_client(dask)  # an unreachable scheduler is refused before any file is written
-        executor = DaskWorkers(client, own=isinstance(dask, str),
-                               name=f"dask {dask}" if isinstance(dask, str)
-                               else f"dask {getattr(getattr(dask, 'scheduler', None), 'address', dask)}")
-    else:
-        from ..core import experiment  # noqa: F401 - imported once here, so forked workers start with it loaded
-
-        executor = LocalWorkers(int(workers or os.cpu_count() or 1))
-    def finish(seed: int, ok: bool, raw) -> SeedResult:
-        task = task_of(seed)
-        if not ok:  # the worker, not the seed, failed: not recorded, so a resumed measurement runs it again
-            return SeedResult(seed, None, None, f"worker failed: {raw}", "failed")
-        summary = _summary_of(task, raw)
-        if out is not None:
-            _record(out, results, task, raw, summary)
-        return _seed_of_summary(seed, summary)
-
-    bar = Progress(MIN_SEEDS, f"measure {scene.name}", enabled=progress)
-    try:
-        pool = pool_seeds(executor, first_seed=scene.seed, precision=precision, max_seeds=max_seeds,
-                          still_below_mm_s=still_below, job=lambda seed: (run_task, task_of(seed).payload()),
-                          finish=finish, known=known, progress=bar)
-    finally:
-        bar.close()
-        executor.close()
-    measurement = _measurement(scene, prediction, precision, max_seeds, still_below, pool, executor.name,
-                               recorded=sum(1 for r in pool["used"] if r.seed in known))
-    if out is not None:
-        write_json(out / "measure.json", measurement.to_dict())
-    if pool["failure"] is not None:
-        error = NumericalError(f"seed {pool['failure'].seed}: {pool['failure'].error}")
+        store = None if out is None else stack.enter_context(open_store(out, scene, {}, measure_ratio=ratio))
+        [measurement] = measure_conditions(conditions, precision=precision, max_seeds=max_seeds, workers=workers,
+                                           dask=dask, store=store, progress=progress, allow_long=allow_long,
+                                           label=f"measure {scene.name}")
+        if store is not None:
+            write_json(store.out / "measure.json", measurement.to_dict())
+    if measurement.stop_reason == "seed_failed":
+        error = NumericalError(measurement.error)
         error.measurement = measurement
         raise error
     return measurement
+
+
+def measure_conditions(conditions: Sequence[Condition], *, precision: float, max_seeds: int, workers: int | None,
+                       dask, store: Store | None, progress: bool, allow_long: bool, label: str) -> list[Measurement]:
+    """Each condition's seeds until :func:`decide` stops it, all on one runner; one :class:`Measurement` each.
+
+    ``store``: an opened results folder (seeds recorded there are read back; each seed run now is
+    recorded as it finishes). Workers lost mid-run raise :class:`ExecutorError` once the others are
+    done (a seed lost ends only its own condition), a lost scheduler at once; in both cases what
+    finished is recorded and the next call resumes.
+    """
+    from ..core.model import predict
+
+    per_condition = [(budget.run_work(c.scene), max_seeds) for c in conditions]
+    for work, _ in per_condition:
+        budget.check(work, allow_long)  # one run that cannot finish: refused before a client or a file
+    streams, finished = [], [0]
+    for condition in conditions:
+        scene = condition.scene
+        prediction = predict(scene.shaking.gamma, scene.model.nu0_per_s, scene.intruder.density_ratio,
+                             scene.shaking.frequency_hz)
+        by_seed = {task.seed: task for task in condition.tasks}
+        known = {}
+        if store is not None:
+            for seed, task in by_seed.items():
+                if task.task_id in store.done:
+                    known[seed] = _seed_of_summary(seed, store.summary(task))
+        streams.append((Stream(condition.tasks[0].seed, precision * abs(prediction.F_mm_s),
+                               job=lambda seed, by_seed=by_seed: (run_task, by_seed[seed].payload()),
+                               finish=_finisher(by_seed, store, finished), known=known), prediction))
+    bar = Progress(MIN_SEEDS * len(conditions), label, enabled=progress)
+    try:
+        with open_runner(workers, dask) as runner:
+            budget.check_many(per_condition, runner.parallel, allow_long, count_field="max_seeds",
+                              count_value=max_seeds)
+            if store is not None:
+                store.write_manifest()
+            try:
+                pools = pool_streams(runner, [stream for stream, _ in streams], precision=precision,
+                                     max_seeds=max_seeds, progress=bar)
+            except ExecutorError as exc:
+                raise ExecutorError(f"{exc}; {_resumable(finished[0], store)}") from None
+            name = runner.name
+    finally:
+        bar.close()
+    measurements = [_measurement(condition.scene, prediction, precision, max_seeds, stream.still_below_mm_s, pool,
+                                 name, recorded=sum(1 for r in pool["used"] if r.seed in stream.known))
+                    for condition, (stream, prediction), pool in zip(conditions, streams, pools)]
+    lost = [(c, m) for c, m in zip(conditions, measurements) if m.stop_reason == "lost"]
+    if lost:
+        where = "" if len(conditions) == 1 else (f"density ratio {lost[0][0].density_ratio:g}, {lost[0][1].error} "
+                                                 f"({len(lost)} of {len(conditions)} ratios unanswered)")
+        raise ExecutorError(f"{where or lost[0][1].error}; {_resumable(finished[0], store)}", runs=measurements)
+    return measurements
+
+
+def _finisher(by_seed: dict, store: Store | None, finished: list[int]) -> Callable[[int, bool, Any], SeedResult]:
+    def finish(seed: int, ok: bool, raw) -> SeedResult:
+        if not ok:  # the worker, not the seed, failed: not recorded, so the next call runs it again
+            return SeedResult(seed, None, None, raw, "lost")
+        task = by_seed[seed]
+        summary = summary_of(task, raw)
+        if store is not None:
+            store.record(task, raw, summary)
+        finished[0] += 1
+        return _seed_of_summary(seed, summary)
+
+    return finish
+
+
+def _resumable(finished: int, store: Store | None) -> str:
+    """The end of a lost-workers message: what is kept, and how to go on."""
+    runs = f"{finished} run{'' if finished == 1 else 's'} finished"
+    if store is None:
+        return f"{runs} before; nothing was recorded (no out): run it again"
+    return f"{runs} and {'is' if finished == 1 else 'are'} recorded in {store.out}: the same command resumes"
 
 
 def _seed_of_summary(seed: int, summary: RunSummary) -> SeedResult:

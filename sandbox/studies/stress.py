@@ -12,17 +12,15 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 import time
-from concurrent.futures import as_completed
 from pathlib import Path
 
 from ..core import budget
-from ..core.errors import InputError
+from ..core.errors import ExecutorError, InputError
 from ..core.outputs import clean_for_json, output_dir, write_csv, write_json
 from ..core.progress import Progress
 from ..core.scene import load_scene
-from .pool import local_pool
+from .tasks import check_workers, open_runner, run_all
 
 DT_VALUES = [1 / 250, 1 / 500, 1 / 1000, 1 / 2000, 1 / 4000, 1 / 8000]
 AXES = {
@@ -38,7 +36,8 @@ QUICK_AXES = {"gamma": [3.0, 12.0], "mass_ratio": [1.0, 1000.0], "elasticity": [
 BASE = {"duration_s": 1.5, "settle_s": 0.4, "beads.count": 120, "box.width_m": 0.06, "box.height_m": 0.12,
         "intruder.radius_m": 0.0075, "intruder.start_depth": 0.5, "tracker.exit_cycles": 10_000}
 STATUS_COLOURS = {"ok": "#4caf50", "overlap": "#ff9800", "escaped": "#e53935", "speed": "#8e24aa",
-                  "energy": "#5e35b1", "non_finite": "#212121", "invalid": "#bdbdbd", "failed": "#795548"}
+                  "energy": "#5e35b1", "non_finite": "#212121", "invalid": "#bdbdbd", "failed": "#795548",
+                  "lost": "#ffffff"}
 
 
 def _bead_overrides(count: int) -> dict:
@@ -127,29 +126,34 @@ def run_stress(out: Path, quick: bool = False, workers: int | None = None, progr
             per_cell.append((budget.run_work(load_scene("smoke", cell["overrides"])), 1))
         except InputError:
             pass  # an invalid cell is recorded as such by the worker, at no cost
-    budget.check_many(per_cell, workers or os.cpu_count() or 1, allow_long, count_field="cells",
-                      count_value=len(cells))
-    rows = []
-    with output_dir(out):
+    workers = check_workers(workers)
+    rows, lost = [], []
+    with output_dir(out), open_runner(workers) as runner:
+        budget.check_many(per_cell, runner.parallel, allow_long, count_field="cells", count_value=len(cells))
         bar = Progress(len(cells), "stress", enabled=progress)
-        # biggest first so the pool's tail is short
-        order = sorted(cells, key=lambda c: -c["overrides"].get("beads.count", 120) / c["dt"])
-        with local_pool(workers or os.cpu_count() or 1) as pool:
-            futures = [pool.submit(run_cell, cell) for cell in order]
-            for done, future in enumerate(as_completed(futures), start=1):
-                rows.append(future.result())
-                bar.update(done, f"{done}/{len(cells)} cells", force=done == len(cells))
+        # biggest first so the runner's tail is short
+        order = sorted(range(len(cells)), key=lambda i: -cells[i]["overrides"].get("beads.count", 120) / cells[i]["dt"])
+        for done, (index, ok, row) in enumerate(run_all(runner, ((i, run_cell, cells[i]) for i in order)), start=1):
+            if not ok:  # its worker died: the cell has no outcome (it is not the integration's)
+                cell = cells[index]
+                lost.append(row)
+                row = {"axis": cell["axis"], "value": cell["value"], "dt_s": cell["dt"], "status": "lost", "error": row}
+            rows.append(row)
+            bar.update(done, f"{done}/{len(cells)} cells", force=done == len(cells))
         bar.close()
         rows.sort(key=lambda r: (list(axes).index(r["axis"]), r["value"], -r["dt_s"]))
         write_csv(out / "stress.csv", COLUMNS, [[r.get(c, "") for c in COLUMNS] for r in rows])
         summary = summarise(rows)
         write_json(out / "stress_summary.json", clean_for_json(summary))
         heat_map(rows, dts, axes, out / "stress.png")
+    if lost:
+        raise ExecutorError(f"{len(lost)} of {len(cells)} stress cells lost: {lost[0]}; the map in {out} marks them "
+                            "'lost' (run it again for their outcome)")
     return summary
 
 
 def summarise(rows: list[dict]) -> dict:
-    valid = [r for r in rows if r["status"] != "invalid"]
+    valid = [r for r in rows if r["status"] not in ("invalid", "lost")]
     stable = [r for r in valid if r["status"] == "ok"]
     per_axis = {}
     for axis in dict.fromkeys(r["axis"] for r in rows):
@@ -157,7 +161,8 @@ def summarise(rows: list[dict]) -> dict:
         per_axis[axis] = {"cells": len(mine), "stable": sum(r["status"] == "ok" for r in mine)}
     return {"cells": len(rows), "valid": len(valid), "stable": len(stable),
             "stable_share": len(stable) / len(valid) if valid else float("nan"), "per_axis": per_axis,
-            "tripped": {s: sum(r["status"] == s for r in valid) for s in STATUS_COLOURS if s not in ("ok", "invalid")}}
+            "tripped": {s: sum(r["status"] == s for r in valid) for s in STATUS_COLOURS
+                        if s not in ("ok", "invalid", "lost")}}
 
 
 def heat_map(rows: list[dict], dts: list[float], axes: dict, path: Path) -> None:

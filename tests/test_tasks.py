@@ -1,0 +1,104 @@
+"""The one task runner (sandbox.studies.tasks): real worker processes, results as they finish, cancel-the-rest,
+a dead worker reported and replaced, and workers that never outlive the command."""
+
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from sandbox.studies.tasks import LocalRunner, open_runner, run_all
+
+linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+
+
+def _nap(seconds):
+    time.sleep(seconds)
+    return os.getpid(), seconds
+
+
+def _boom(text):
+    raise ValueError(text)
+
+
+def _alive(pid):
+    try:
+        with open(f"/proc/{pid}/stat") as handle:
+            return handle.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def _children(pid):
+    kids = []
+    for path in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = path.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(path.parent.name))
+    return kids
+
+
+def _gone(pids, within=10.0):
+    deadline = time.time() + within
+    while any(_alive(pid) for pid in pids) and time.time() < deadline:
+        time.sleep(0.05)
+    return not any(_alive(pid) for pid in pids)
+
+
+def test_results_come_as_they_finish_and_an_error_is_one_line_and_the_worker_lives_on():
+    with open_runner(2) as runner:
+        jobs = [("slow", _nap, 1.0), ("fast", _nap, 0.05), ("bad", _boom, "no such thing"), ("after", _nap, 0.0)]
+        order, values = [], {}
+        for key, ok, value in run_all(runner, jobs):
+            order.append(key)
+            values[key] = (ok, value)
+    assert sorted(order) == ["after", "bad", "fast", "slow"] and order[-1] == "slow"  # not in submission order
+    assert values["bad"] == (False, "ValueError: no such thing")
+    assert values["after"][0] and values["fast"][0]
+    assert len({values[k][1][0] for k in ("slow", "fast", "after")}) == 2  # the raising task's worker lived on
+
+
+@linux_only
+def test_breaking_off_cancels_the_tasks_still_running_at_once():
+    runner = LocalRunner(2)
+    try:
+        stream = run_all(runner, [(k, _nap, 0.05 if k == 0 else 60.0) for k in range(4)])
+        key, ok, _ = next(stream)
+        busy = [process.pid for process, _ in runner._busy.values()]
+        assert key == 0 and ok and len(busy) == 1
+        start = time.perf_counter()
+        stream.close()  # the caller stops: the 60-s task is killed, the others never start
+        assert runner.running == 0 and time.perf_counter() - start < 5
+        assert _gone(busy)
+    finally:
+        runner.close()
+
+
+@linux_only
+def test_a_worker_killed_mid_task_is_reported_and_replaced():
+    with open_runner(1) as runner:
+        runner.submit("victim", _nap, 60.0)
+        time.sleep(0.3)
+        [(process, _)] = runner._busy.values()
+        os.kill(process.pid, signal.SIGKILL)
+        [(key, ok, why)] = runner.wait(timeout=10)
+        assert key == "victim" and not ok and why == "its worker died (killed by SIGKILL)"
+        runner.submit("next", _nap, 0.0)
+        [(key, ok, (pid, _))] = runner.wait(timeout=30)
+        assert key == "next" and ok and pid != process.pid
+
+
+def test_an_interrupt_in_the_body_kills_the_workers_without_waiting_for_their_tasks():
+    start = time.perf_counter()
+    with pytest.raises(KeyboardInterrupt), open_runner(2) as runner:
+        runner.submit(1, _nap, 60.0)
+        runner.submit(2, _nap, 60.0)
+        time.sleep(0.3)
+        pids = [process.pid for process, _ in runner._busy.values()]
+        raise KeyboardInterrupt
+    assert time.perf_counter() - start < 10 and _gone(pids)
