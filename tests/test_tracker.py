@@ -148,3 +148,29 @@ def test_a_transit_too_short_for_bands_has_no_band_velocities():
     assert profile.bottom_m_s is None and profile.top_over_bottom is None
     assert profile.line_r2 == pytest.approx(1.0)
     assert velocity_profile([0.0, 0.1], [0.0, 0.1]).line_r2 is None
+
+
+def test_an_intruder_that_waits_at_the_floor_before_it_rises_is_fitted_over_its_rise():
+    # the paper's heavy start: at the bottom, in and out of the floor margin for a while (runs of up to 8 samples
+    # that go back to the floor), then a straight climb to the surface; the fit is the climb's
+    tracker = IntruderTracker(Tracker(margin_m=0.005, exit_cycles=3, min_samples=6), intruder_radius_m=0.01)
+    waiting = [0.0152 if k % 9 < 8 else 0.0140 for k in range(36)]  # just inside, then a dip under the margin
+    climb = list(0.0152 + 0.004 * np.arange(1, 20))  # 4 mm per cycle up to the surface (0.1 m)
+    for k, y in enumerate(waiting + climb + [0.1] * 3):
+        tracker.add(k, 0.1 * k, 0.05, y, 0.1, 0.0)
+    assert tracker.stop_reason == "reached_surface"
+    estimate = tracker.estimate()
+    assert estimate.velocity_m_s == pytest.approx(0.04, rel=0.01)  # 4 mm per 0.1 s
+    assert estimate.t_start_s == pytest.approx(3.6)  # the waiting is not in it
+
+
+def test_an_intruder_that_starts_at_a_boundary_and_stays_there_has_not_arrived():
+    settings = Tracker(margin_m=0.005, exit_cycles=3, min_samples=6)
+    heavy = IntruderTracker(settings, intruder_radius_m=0.01)
+    light = IntruderTracker(settings, intruder_radius_m=0.01)
+    for k in range(20):  # a heavy one on the floor, a light one floating at the top: neither sank or rose
+        heavy.add(k, 0.1 * k, 0.05, 0.012, 0.1, 0.0)
+        light.add(k, 0.1 * k, 0.05, 0.088, 0.1, 0.0)
+    assert heavy.stop_reason is None and light.stop_reason is None
+    assert direction(heavy.estimate(), heavy.stop_reason) == "still"
+    assert direction(light.estimate(), light.stop_reason) == "still"

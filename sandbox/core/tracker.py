@@ -2,12 +2,15 @@
 
 Once per drive cycle, at a fixed phase, the world reports the intruder's centre and the bed
 surface in the container frame. The velocity is the least-squares slope of height against
-time over the intruder's first transit: the samples taken while it is inside the bed (at least
-``margin_m`` from floor and surface), up to the first that is not once ``min_samples`` of them are
-in. Once it has reached the surface (or the floor) the transit is over: a heavy intruder that arrives
-and then bobs under a loose top layer, in and out of the margin, until the run stops does not add
-that hovering to its rise. (An exit before ``min_samples`` samples, a short transit's flicker at the
-margin, does not close the window: the fit would have nothing to fit.)
+time over the intruder's transit: a run of consecutive samples taken while it is inside the bed
+(at least ``margin_m`` from floor and surface). Which run: the first of at least ``min_samples`` that
+leaves the bed by the other side than the one it entered from. An intruder that starts at the floor
+(or surface) and flickers in and out of the margin there before it sets off has not begun its transit
+(those runs went back where they came from); one that reached the surface and then bobs under a loose
+top layer, in and out of the margin, has ended it (the transit closed when it got there), so neither
+the waiting nor the hovering dilutes the crossing. A run that began away from both (a start
+mid-bed) is the transit whichever way it leaves; a run still going when the run stops is the window
+so far. An exit before ``min_samples`` samples leaves the window open: the fit would have nothing.
 
 Its uncertainty must respect what the trajectory is: a drift plus a random walk (the intruder
 is kicked every cycle) plus short-lived jitter (the bed flies and lands). Ordinary least-squares
@@ -153,11 +156,13 @@ class IntruderTracker:
         self.surface: list[float] = []
         self.dense_surface: list[float] = []
         self.base: list[float] = []
-        self.in_window: list[bool] = []
+        self.inside: list[bool] = []  # each sample: inside the bed (margin_m from floor and surface)
         self._at_surface = 0
         self._at_floor = 0
-        self._inside_samples = 0  # samples inside the bed so far
-        self._transit_over = False  # one was not, after min_samples were: the fit window is closed
+        self._run_start: int | None = None  # first sample of the run of inside samples going on now
+        self._run_side: str | None = None  # the boundary that run began next to (floor, surface, or None)
+        self._last_side: str | None = None  # the boundary of the latest sample outside
+        self._transit: tuple[int, int] | None = None  # [start, end) of the transit, once it has left the bed
         self.stop_reason: str | None = None
 
     def add(self, cycle: int, time_s: float, x_m: float, y_m: float, surface_m: float, base_m: float,
@@ -174,11 +179,20 @@ class IntruderTracker:
         top_gap = dense - margin - (y_m + self.radius)
         bottom_gap = y_m - self.radius - margin
         inside = top_gap >= 0 and bottom_gap >= 0
-        if inside and not self._transit_over:
-            self._inside_samples += 1
-        elif not inside and self._inside_samples >= self.settings.min_samples:
-            self._transit_over = True
-        inside = inside and not self._transit_over
+        index = len(self.times)
+        if self._transit is None:
+            if inside and self._run_start is None:
+                self._run_start = index
+                # a start within one intruder radius of a boundary starts next to it
+                self._run_side = self._last_side if index else (
+                    "floor" if bottom_gap < min(top_gap, self.radius) else "surface" if top_gap < self.radius else None)
+            elif not inside:
+                side = "surface" if top_gap < 0 else "floor"
+                if (self._run_start is not None and side != self._run_side
+                        and index - self._run_start >= self.settings.min_samples):
+                    self._transit = (self._run_start, index)
+                self._run_start = None
+                self._last_side = side
         self.cycles.append(cycle)
         self.times.append(time_s)
         self.x.append(x_m)
@@ -186,12 +200,14 @@ class IntruderTracker:
         self.surface.append(surface_m)
         self.dense_surface.append(dense)
         self.base.append(base_m)
-        self.in_window.append(inside)
+        self.inside.append(inside)
         self._at_surface = self._at_surface + 1 if top_gap < 0 else 0
         self._at_floor = self._at_floor + 1 if bottom_gap < 0 else 0
-        if self._at_surface >= self.settings.exit_cycles:
+        # an arrival is one: an intruder that starts at the floor (or surface) and stays there has not sunk (risen)
+        moved = y_m - self.y[0]
+        if self._at_surface >= self.settings.exit_cycles and moved > self.radius:
             self.stop_reason = "reached_surface"
-        elif self._at_floor >= self.settings.exit_cycles:
+        elif self._at_floor >= self.settings.exit_cycles and -moved > self.radius:
             self.stop_reason = "reached_floor"
         elif self.settings.stop_rel_ci95 > 0:
             est = self.estimate()
@@ -204,8 +220,22 @@ class IntruderTracker:
     def done(self) -> bool:
         return self.stop_reason is not None
 
+    def window(self) -> tuple[int, int]:
+        """[start, end) of the samples the fit uses: the transit, or the run of inside samples going on now."""
+        if self._transit is not None:
+            return self._transit
+        if self._run_start is not None:
+            return self._run_start, len(self.times)
+        return 0, 0
+
+    @property
+    def in_window(self) -> list[bool]:
+        """Each sample: whether the fit uses it (:meth:`window`)."""
+        start, end = self.window()
+        return [start <= i < end for i in range(len(self.times))]
+
     def window_samples(self) -> tuple[np.ndarray, np.ndarray]:
-        """(times, heights) of the first transit's in-bed samples; heights above the floor or the bed's underside."""
+        """(times, heights) of the transit's in-bed samples; heights above the floor or the bed's underside."""
         mask = np.asarray(self.in_window, dtype=bool)
         height = np.asarray(self.y)
         if self.settings.reference == "bed_base":
