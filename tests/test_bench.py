@@ -66,16 +66,41 @@ def test_overhead_scaling_pareto_and_time_to_answer_are_well_formed(quick):
     rows = r["scaling"]["rows"]
     assert [row["discs"] for row in rows] == [101, 301]
     assert all(row["us_per_disc_step"] > 0 and row["bytes_per_disc"] > 0 for row in rows)
-    assert r["pareto"]["front"]["smoke"], "the front has at least one setting"
+    # the shipped physics: the field and the walls on every size, their share apart from pymunk's
+    assert r["scaling"]["physics"]["gas.model"] == "field" and r["scaling"]["physics"]["box.front_back_friction"] > 0
+    assert all(row["space_step_us_per_disc_step"] > 0 and row["field_us_per_disc_step"] > 0
+               and row["walls_us_per_disc_step"] > 0 for row in rows)
+    assert r["pareto"]["front"]["smoke + field + walls"], "the front has at least one setting"
+    assert r["pareto"]["settings_varied"] >= ["gas.cell_bead_diameters", "solver.dt_s", "solver.iterations"]
     for row in r["pareto"]["rows"]:
-        assert row["wall_s_per_sim_s"] > 0 and set(row) >= {"bias_mm_s", "spread_se_mm_s", "error_mm_s"}
+        assert row["wall_s_per_sim_s"] > 0 and set(row) >= {"bias_mm_s", "spread_se_mm_s", "error_mm_s",
+                                                            "cell_bead_diameters"}
     tta = r["time-to-answer"]
     assert tta["sandbox"]["wall_time_s"] > 0 and "first_attempt_pymunk" in tta and "box2d_v3" in tta
+    assert tta["overrides"]["gas.model"] == "field" and "uniform gas only" in tta["box2d_v3"]["skipped"]
+    _same_answer_on_every_executor(tta)
+
+
+def _same_answer_on_every_executor(tta: dict) -> None:
     # through `sandbox measure`: one worker, every core and Dask give the same answer (times are the bench's business)
     scaling = tta["scaling"]
     assert scaling["same_answer"] and scaling["dask_same_answer"] and scaling["workers"] >= 1
     assert tta["sandbox_1_worker"]["velocities_mm_s"] == tta["sandbox"]["velocities_mm_s"] != []
     assert tta["sandbox_1_worker"]["workers"] == 1 and tta["first_attempt_pymunk"]["workers"] == scaling["workers"]
+
+
+def test_the_ablations_measure_the_piston_and_the_bare_bed_under_their_own_names(quick):
+    assert {"pareto-piston", "time-to-answer-piston", "scaling-vacuum"} <= set(CASES)
+    pareto = quick("pareto-piston")
+    assert pareto["configuration"] == "piston" and pareto["front"]["smoke"]
+    assert {row["broadphase"] for row in pareto["rows"]} == {"hash"} and "cell_bead_diameters" not in pareto["rows"][0]
+    tta = quick("time-to-answer-piston")
+    assert tta["configuration"] == "piston" and "gas.model" not in tta["overrides"]
+    _same_answer_on_every_executor(tta)
+    scaling = quick("scaling-vacuum")
+    assert scaling["physics"] == {} and all(row["models_us_per_disc_step"] == 0 for row in scaling["rows"])
+    for stem in ("pareto-piston", "time-to-answer-piston", "scaling-vacuum", "pareto", "scaling"):  # no overwrite
+        assert (quick.out / f"{stem}.png").stat().st_size > 0
 
 
 def test_the_event_driven_reference_itself_is_right():

@@ -32,11 +32,11 @@ from __future__ import annotations
 from types import ModuleType
 
 from . import drag, gas_cost, overhead, pareto, render, scaling, step_cost, time_to_answer, validation
-from .runner import DEFAULT_OUT, QUICK_OUT, default_out, machine, median_time, run_cases
+from .runner import DEFAULT_OUT, QUICK_OUT, default_out, machine, median_time, run_cases, with_ablations
 
-CASES: dict[str, ModuleType] = {module.NAME: module for module in
-                                (validation, overhead, scaling, pareto, time_to_answer, render, drag, gas_cost,
-                                 step_cost)}
+# each case module, and right after it its ablations (``pareto-piston``: the case in a second configuration)
+CASES: dict[str, ModuleType] = with_ablations((validation, overhead, scaling, pareto, time_to_answer, render, drag,
+                                               gas_cost, step_cost))
 
 
 def describe(name: str) -> str:

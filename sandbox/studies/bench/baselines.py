@@ -12,7 +12,8 @@ collision slop of 0.1 length units, the 60 Hz bias), no guards.
 ``box2d_v3``: Box2D v3.1 through ``pyb2d3`` (the ``bench`` extra), its soft-step solver with
 4 substeps of a 2 ms step, lengths scaled so its tolerances suit millimetre discs, contacts
 stiffened to 240 Hz, gas forces applied through gravity plus a force on the intruder exactly as
-in the sandbox.
+in the sandbox: the uniform gas only, so a scene with the resolved field or the front/back walls skips it
+(:func:`box2d_lacks`). The first attempt steps the sandbox's own world, force models included.
 """
 
 from __future__ import annotations
@@ -144,6 +145,13 @@ ENGINES = {
 }
 
 
+def box2d_lacks(scene: Scene) -> str | None:
+    """What of the scene's physics the Box2D peer does not have (None: it has all of it)."""
+    missing = [what for what, lacking in (("the resolved gas field", scene.gas.model == "field"),
+                                          ("the front/back walls", scene.box.front_back_friction > 0)) if lacking]
+    return " or ".join(missing) or None
+
+
 def engine_seed(arg: tuple[str, Scene]) -> dict:
     """One seed of one engine, in a worker: ``(engine, scene)`` -> the run's fields."""
     engine, scene = arg
@@ -160,6 +168,8 @@ def measure_engine(engine: str, scene: Scene, precision: float, workers: int, ma
     from ..measure import LocalWorkers, pool_seeds, seed_value
 
     run, settings = ENGINES[engine]
+    if engine == "box2d_v3" and box2d_lacks(scene):
+        return {"skipped": f"the Box2D peer has the uniform gas only, not {box2d_lacks(scene)}", "settings": settings}
     if engine == "box2d_v3":
         try:
             import pyb2d3  # noqa: F401

@@ -86,6 +86,34 @@ def pinned_child(function: str, args: list, core: int | None = None) -> dict:
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 
+class Ablation:
+    """A case module's second configuration (its ``ABLATIONS`` entry), registered as a case of its own,
+    ``NAME-configuration``: its run, results file and figures go by that name (``pareto-piston.json``, ...)."""
+
+    def __init__(self, module: ModuleType, configuration: str):
+        self.module, self.configuration = module, configuration
+        self.NAME = f"{module.NAME}-{configuration}"
+        self.__name__ = module.__name__
+        self.__doc__ = module.ABLATIONS[configuration]  # its one-line description
+
+    def run(self, quick: bool, out: Path) -> dict:
+        return self.module.run(quick, out, self.configuration)
+
+    def headline(self, result: dict) -> str:
+        return self.module.headline(result)
+
+
+def with_ablations(modules) -> dict:
+    """Every case by name: each module, then each of its ablations right after it."""
+    cases: dict = {}
+    for module in modules:
+        cases[module.NAME] = module
+        for configuration in getattr(module, "ABLATIONS", {}):
+            ablation = Ablation(module, configuration)
+            cases[ablation.NAME] = ablation
+    return cases
+
+
 REPOSITORY_RESULTS = Path(__file__).resolve().parents[3] / "benchmarks" / "results"
 
 

@@ -1,13 +1,18 @@
 """Wall time to a ±10 % velocity through `sandbox measure`: 1 worker vs every core vs Dask, and two peers.
 
-The heavy scene's seeds run through :func:`sandbox.measure` (seeds in parallel, pooled in seed order,
+``time-to-answer`` measures the shipped heavy scene (``reverse_buoyancy_heavy_field`` as ``scenes/*.toml``
+ship it: the resolved gas and the front/back walls); ``time-to-answer-piston`` is the ablation, the shipped
+piston scene (``reverse_buoyancy_heavy``) the figures were measured on before the field shipped.
+
+The scene's seeds run through :func:`sandbox.measure` (seeds in parallel, pooled in seed order,
 stopping as soon as the 95 % interval of the seed mean is within ±10 %) on one worker, on one worker
 per core and on a loopback Dask cluster of as many single-threaded worker processes; the peers
 (:mod:`.baselines`: a first-attempt pymunk script and Box2D v3, both from the sandbox's own bed)
 run through the same loop and rule on as many processes. Every engine has the machine to itself,
 one after another. Each run also stops on its own once its velocity is known to the target
 (``tracker.stop_rel_ci95``), as in the earlier sequential form of this benchmark. Order: the
-sandbox on one worker, on every core, the peers, then Dask.
+sandbox on one worker, on every core, the peers, then Dask. The Box2D peer has the uniform gas only:
+on a scene with the field or the walls it is skipped (said in its entry).
 
 The speed-up is the one-worker time over the every-core time for the same answer (the same seeds,
 velocities, mean and interval: the rule is decided in seed order); the target is ≤ 0.55× on two
@@ -22,9 +27,25 @@ import os
 from pathlib import Path
 
 NAME = "time-to-answer"
+ABLATIONS = {"piston": "The time-to-answer case's ablation: the shipped piston scene (reverse_buoyancy_heavy: uniform "
+                       "gas, no walls), the shipped physics before the field."}
+SHIPPED_SCENE = "reverse_buoyancy_heavy_field"
+PISTON_SCENE = "reverse_buoyancy_heavy"
 
 
-def run(quick: bool, out: Path) -> dict:
+def measured_scene(quick: bool, configuration: str) -> tuple[str, dict, int]:
+    """(scene, overrides, max_seeds) the case measures."""
+    if quick:  # seconds: a small bed whose intruder rises clearly (the smoke scene itself at Γ = 4.7 is still)
+        from .step_cost import smoke_with_force_models
+
+        physics = smoke_with_force_models() if configuration == "shipped" else {}
+        return "smoke", {**physics, "duration_s": 2.0, "shaking.gamma": 8.0, "intruder.density_ratio": 5.0}, 6
+    # The heavy velocity varies ±30-40 % from seed to seed (the bed's packing decides how freely the
+    # intruder climbs), so ±10 % takes some 30-60 seeds; 150 leaves room.
+    return (SHIPPED_SCENE if configuration == "shipped" else PISTON_SCENE), {}, 150
+
+
+def run(quick: bool, out: Path, configuration: str = "shipped") -> dict:
     """Wall time to a ±10 % velocity: one worker vs every core vs Dask; a first-attempt pymunk script, Box2D v3."""
     from ...api import measure
     from ...core.scene import load_scene
@@ -32,13 +53,8 @@ def run(quick: bool, out: Path) -> dict:
 
     target = 0.5 if quick else 0.1
     cores = max(1, os.cpu_count() or 1)
-    if quick:  # seconds: a small bed whose intruder rises clearly (the smoke scene itself at Γ = 4.7 is still)
-        name, overrides, max_seeds = "smoke", {"duration_s": 2.0, "shaking.gamma": 8.0,
-                                               "intruder.density_ratio": 5.0}, 12
-    else:
-        # The heavy velocity varies ±40 % from seed to seed (the bed's packing decides how freely the
-        # intruder climbs), so ±10 % takes some 60 seeds; 150 leaves room.
-        name, overrides, max_seeds = "reverse_buoyancy_heavy", {}, 150
+    name, overrides, max_seeds = measured_scene(quick, configuration)
+    stem = NAME if configuration == "shipped" else f"{NAME}-{configuration}"
     scene = load_scene(name, {**overrides, "tracker.stop_rel_ci95": target})
     results: dict[str, dict] = {}
     answers = {}
@@ -69,8 +85,8 @@ def run(quick: bool, out: Path) -> dict:
             reached = result["wall_time_to_rel_ci95_s"]
             result["wall_time_to_rel_ci95_over_sandbox"] = {
                 level: reached[level] / base_reached[level] for level in reached if level in base_reached}
-    _plot_time_to_answer(results, target, out / "time-to-answer.png")
-    return {"scene": name, "overrides": scene.overrides, "target_rel_ci95": target, "max_seeds": max_seeds,
+    _plot_time_to_answer(results, target, out / f"{stem}.png")
+    return {"configuration": configuration, "scene": name, "overrides": scene.overrides, "target_rel_ci95": target, "max_seeds": max_seeds,
             "scaling": scaling, **results, "engines_in_parallel": 1, "workers_per_engine": cores,
             "rule": "sandbox measure's: seeds in parallel, pooled in seed order, stopping once the Student-t 95 % "
                     "interval of the seed mean is within the target (or the mean is indistinguishable from zero, "
