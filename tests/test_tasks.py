@@ -3,6 +3,7 @@ a dead worker reported and replaced, and workers that never outlive the command.
 
 import os
 import signal
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -102,3 +103,35 @@ def test_an_interrupt_in_the_body_kills_the_workers_without_waiting_for_their_ta
         pids = [process.pid for process, _ in runner._busy.values()]
         raise KeyboardInterrupt
     assert time.perf_counter() - start < 10 and _gone(pids)
+
+
+@linux_only
+def test_workers_of_every_command_die_with_it_even_after_kill_9(tmp_path):
+    """Issue 19 class 4: `sandbox measure`'s workers stayed alive, blocked on a pipe, after kill -9 of the command."""
+    commands = {
+        "measure": ["measure", "smoke", "--set", "duration_s=20", "--precision", "0.001", "--max-seeds", "6"],
+        "stress": ["stress", "--quick", "--set", "duration_s=20"],
+        "sweep": ["sweep", "smoke", "--ratios", "0.5,3", "--set", "duration_s=20"],
+    }
+    procs = {name: subprocess.Popen([sys.executable, "-m", "sandbox", *argv, "--workers", "2", "--quiet", "--out",
+                                     str(tmp_path / name)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+             for name, argv in commands.items()}
+    workers = {}
+    try:
+        deadline = time.time() + 60
+        for name, proc in procs.items():
+            while len(_children(proc.pid)) < 2 and proc.poll() is None and time.time() < deadline:
+                time.sleep(0.05)
+            workers[name] = _children(proc.pid)
+            assert len(workers[name]) >= 2, f"{name}: its workers never started"
+        time.sleep(0.5)  # inside their runs
+        for proc in procs.values():
+            assert proc.poll() is None
+            proc.send_signal(signal.SIGKILL)  # no handler sees this one
+        for name, proc in procs.items():
+            proc.wait()
+            assert _gone(workers[name]), f"{name}: a worker outlived kill -9 of its command"
+    finally:
+        for proc in procs.values():
+            if proc.poll() is None:
+                proc.kill()
