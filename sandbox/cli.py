@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from .core.errors import EXIT_EXECUTOR, EXIT_INPUT, EXIT_NUMERICAL, ExecutorError, InputError, NumericalError
+from .core.errors import EXIT_EXECUTOR, EXIT_INPUT, EXIT_NUMERICAL, ExecutorError, InputError, NumericalError, shorten
 
 
 class _Parser(argparse.ArgumentParser):
@@ -36,15 +36,75 @@ class _StdoutError(Exception):
     """Writing to standard output failed (a full device, a closed terminal): said as an I/O error, exit 2."""
 
 
-class _Stdout:
-    """``sys.stdout`` with its write errors told apart from every other OSError (which name their files)."""
+# ASCII spellings of what the output says, for a stream that cannot encode it (PYTHONIOENCODING=ascii, LC_ALL=POSIX)
+_SPELLINGS = {
+    "Γ": "Gamma", "Δ": "Delta", "Σ": "Sum", "ρ": "rho", "ν": "nu", "μ": "mu", "µ": "u", "α": "alpha", "β": "beta",
+    "ε": "eps", "φ": "phi", "π": "pi", "ω": "omega", "τ": "tau", "λ": "lambda", "σ": "sigma", "θ": "theta",
+    "χ": "chi", "∂": "d", "∇": "grad", "±": "+/-", "×": "x", "÷": "/", "·": "*", "−": "-", "–": "-", "—": "--",
+    "→": "->", "≤": "<=", "≥": ">=", "≈": "~", "≪": "<<", "≫": ">>", "∝": "~", "∞": "inf", "∈": "in", "√": "sqrt",
+    "½": "1/2", "°": " deg", "…": "...", "⟨": "<", "⟩": ">", "⁻": "^-", "¹": "1", "²": "^2", "³": "^3", "⁴": "^4",
+    "ᵀ": "^T", "‘": "'", "’": "'", "“": '"', "”": '"',
+}
+
+
+def _spelled(text: str, encoding: str | None) -> str:
+    """``text`` with every character ``encoding`` cannot write spelled in ASCII ("Γ" -> "Gamma", "±" -> "+/-")."""
+    import unicodedata
+
+    def fits(part: str) -> bool:
+        try:
+            part.encode(encoding or "ascii")
+        except (UnicodeEncodeError, LookupError):
+            return False
+        return True
+
+    if not fits("⁻"):
+        text = text.replace("⁻¹", "^-1")  # s⁻¹ -> s^-1, not s^-¹ where ¹ fits (latin-1)
+    out = []
+    for char in text:
+        if fits(char):
+            out.append(char)
+            continue
+        spelling = _SPELLINGS.get(char)
+        if spelling is None:  # é -> e; anything else -> ?
+            spelling = "".join(c for c in unicodedata.normalize("NFKD", char) if not unicodedata.combining(c))
+        out.append(spelling if spelling and fits(spelling) else "?")
+    return "".join(out)
+
+
+class _Spelling:
+    """A text stream whose characters it cannot encode are written in ASCII spellings instead of failing."""
 
     def __init__(self, stream):
         self._stream = stream
 
     def write(self, text):
+        encoding = getattr(self._stream, "encoding", None) or "utf-8"
+        if encoding.lower().replace("-", "").replace("_", "") != "utf8":  # stderr would write "\u0393" rather than fail
+            try:
+                text.encode(encoding)
+            except (UnicodeEncodeError, LookupError):
+                text = _spelled(text, encoding)
+        return self._stream.write(text)
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
+class _Stdout(_Spelling):
+    """``sys.stdout`` with its write errors told apart from every other OSError (which name their files).
+
+    ``stream`` None: standard output was closed when the command started (``sandbox list >&-``)."""
+
+    def __init__(self, stream):
+        self.closed_at_start = stream is None
+        super().__init__(stream if stream is not None else open(os.devnull, "w", encoding="utf-8"))  # noqa: SIM115
+
+    def write(self, text):
+        if self.closed_at_start:
+            raise _StdoutError("it is closed")
         try:
-            return self._stream.write(text)
+            return super().write(text)
         except BrokenPipeError:
             raise
         except OSError as exc:
@@ -57,9 +117,6 @@ class _Stdout:
             raise
         except OSError as exc:
             raise _StdoutError(exc.strerror or str(exc)) from None
-
-    def __getattr__(self, name):
-        return getattr(self._stream, name)
 
 
 class _Terminated(BaseException):
@@ -173,6 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def _error_line(message: str) -> str:
     """``sandbox: error: MESSAGE``, or ``sandbox run: error: ...`` when the message already names its command."""
+    message = shorten(message)  # a 10 MB value is not echoed whole
     head, sep, rest = message.partition(": ")
     if sep and (head == "sandbox" or head.startswith("sandbox ")) and " " not in head.removeprefix("sandbox "):
         return f"{head}: error: {rest}"
@@ -209,13 +267,24 @@ def main(argv: list[str] | None = None) -> int:
     import signal
     import threading
 
-    real_stdout = sys.stdout
+    from .core.watchdog import stoppable
+    from .show import headless_plots
+
+    real_stdout, real_stderr = sys.stdout, sys.stderr
+    _hold_closed_standard_fds()
     sys.stdout = _Stdout(real_stdout)
+    sys.stderr = _Spelling(real_stderr if real_stderr is not None else open(os.devnull, "w"))  # noqa: SIM115
+    headless_plots()
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    watchdog = contextlib.ExitStack()
     try:
+        # a signal ends the command even inside an engine call that never returns; argv None: our own process
+        watchdog.enter_context(stoppable(process_exits=argv is None))
         args = build_parser().parse_args(argv)
+        if sys.stdout.closed_at_start and args.command != "view":
+            raise _StdoutError("it is closed; nothing could show the answer")
         status = COMMANDS[args.command](args)
         sys.stdout.flush()  # a closed pipe or a full device shows here, not as a message at interpreter exit
         return status
@@ -240,9 +309,23 @@ def main(argv: list[str] | None = None) -> int:
         print("sandbox: terminated", file=sys.stderr)
         return 143  # 128 + SIGTERM
     finally:
-        sys.stdout = real_stdout
+        watchdog.close()
+        sys.stdout, sys.stderr = real_stdout, real_stderr
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def _hold_closed_standard_fds() -> None:
+    """Point a closed fd 1 or 2 at /dev/null, so no file this command opens (a video, a CSV) takes its number and
+    receives what a child process (ffmpeg, a worker) prints."""
+    for fd in (1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            null = os.open(os.devnull, os.O_WRONLY)
+            if null != fd:
+                os.dup2(null, fd)
+                os.close(null)
 
 
 # ----------------------------------------------------------------------------- the library's errors, in flags
@@ -297,7 +380,10 @@ def parse_override(text: str, flag: str = "--set") -> tuple[str, Any]:
     key = key.strip()
     if not key:
         raise InputError(f"{flag} {text}: missing the dotted field before '='")
-    return key, parse_value(raw)
+    try:
+        return key, parse_value(raw)
+    except InputError as exc:  # nested too deeply to be a value
+        raise InputError(f"{flag} {key}={exc}") from None
 
 
 def parse_overrides(items: list[str] | None, flag: str = "--set") -> dict[str, Any]:
@@ -321,7 +407,10 @@ def parse_list(option: str, text: str) -> list:
         item = item.strip()
         if not item:
             raise InputError(f"{option} {text}: empty item; give comma-separated values, e.g. 0.2,0.5,2")
-        values.append(parse_value(item))
+        try:
+            values.append(parse_value(item))
+        except InputError as exc:  # nested too deeply to be a value
+            raise InputError(f"{option}{'' if option.endswith('=') else ' '}{exc}") from None
     return values
 
 
@@ -486,23 +575,23 @@ def _num(value, fmt: str) -> str:
     return "n/a" if value is None or not math.isfinite(value) else format(value, fmt)
 
 
+FIT_CSV_LIMIT_BYTES = 200_000_000  # a sweep's results.csv holds some 400 bytes a run: half a million runs
+
+
 def _fit_from_csv(path: Path, gamma: float):
     """The points of a CSV (a sweep's results.csv works: failed runs and runs without a velocity are skipped)."""
     import csv
+    import io
     import math
 
     from .api import fit_line
+    from .core.inputs import read_text
 
+    text = read_text(path, limit=FIT_CSV_LIMIT_BYTES, allowed="a UTF-8 CSV with columns density_ratio, velocity_mm_s")
     try:
-        with open(path, newline="", encoding="utf-8") as handle:
-            rows = list(csv.DictReader(handle))
-    except UnicodeDecodeError as exc:
-        raise InputError(f"{path}: not UTF-8 text (byte {exc.object[exc.start]:#04x} at offset {exc.start}); "
-                         "allowed: a UTF-8 CSV with columns density_ratio, velocity_mm_s") from None
+        rows = list(csv.DictReader(io.StringIO(text, newline="")))
     except csv.Error as exc:
         raise InputError(f"{path}: not a readable CSV ({exc})") from None
-    except OSError as exc:
-        raise InputError(f"{path}: cannot read ({exc.strerror})") from None
     if rows and not {"density_ratio", "velocity_mm_s"} <= set(rows[0]):
         raise InputError(f"{path}: needs the columns density_ratio and velocity_mm_s (it has "
                          f"{', '.join(c for c in rows[0] if c) or 'none'})")

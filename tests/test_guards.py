@@ -87,7 +87,8 @@ def test_a_very_light_intruder_in_darcy_gas_is_stable_and_a_near_massless_one_is
 
     darcy = ["--set", "gas.model=darcy", "--set", "gas.permeability_m2=4e-12", "--set", "duration_s=0.5"]
     # explicit, the intruder's own drag had a gain of ~50 per step here and ran to inf (then pymunk spun forever)
-    light = subprocess.run([sys.executable, "-m", "sandbox", "run", "smoke", "--set", "intruder.density_ratio=0.001",
+    # 0.0015: 0.011 bead masses, at the light end of what a scene may set (the engine's validated range)
+    light = subprocess.run([sys.executable, "-m", "sandbox", "run", "smoke", "--set", "intruder.density_ratio=0.0015",
                             *darcy, "--json", "--quiet"], capture_output=True, text=True, timeout=60)
     assert light.returncode == 0, light.stderr
     summary = json.loads(light.stdout)
@@ -95,9 +96,11 @@ def test_a_very_light_intruder_in_darcy_gas_is_stable_and_a_near_massless_one_is
     assert 0 < summary["intruder_end_height_m"] < 0.12
     massless = subprocess.run([sys.executable, "-m", "sandbox", "run", "smoke", "--set", "intruder.density_ratio=1e-6",
                                *darcy, "--quiet"], capture_output=True, text=True, timeout=60)
-    assert massless.returncode == 3 and "Traceback" not in massless.stderr
+    # refused at load: far lighter than the stress map validates (1e-31 and below, pymunk's step never returned)
+    assert massless.returncode == 2 and "Traceback" not in massless.stderr
     first = massless.stderr.strip().splitlines()[0]
-    assert "raise intruder.density_ratio" in first and "lower solver.dt_s" not in first
+    assert "intruder.density_ratio = 1e-06" in first and "7.4e-06 bead masses" in first and "0.01-1000" in first
+    assert "lower solver.dt_s" not in first
 
 
 def test_the_hint_names_max_travel_ratio_when_the_scene_substeps():

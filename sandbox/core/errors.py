@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import reprlib
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
@@ -35,19 +36,44 @@ class InputError(ValueError):
 
     def __init__(self, message: str, *, field: str | None = None, value: Any = None, allowed: str | None = None,
                  source: str | None = None, override: bool = False, detail: str | None = None):
-        super().__init__(message)
+        super().__init__(shorten(message))
         self.field = field
         self.value = value
         self.allowed = allowed
         self.source = source
         self.override = override
-        self.detail = detail if detail is not None else message
+        self.detail = shorten(detail if detail is not None else message)
+
+
+WORD_LIMIT = 120  # characters of one word (a value, a path) a message shows
+MESSAGE_LIMIT = 2000
+
+
+def shorten(text: str) -> str:
+    """``text`` with every word longer than ``WORD_LIMIT`` cut (``aaaa…[10000000 characters]``), and the middle of a
+    message still longer than ``MESSAGE_LIMIT`` left out: a 10 MB value is not echoed whole."""
+    if len(text) <= WORD_LIMIT:
+        return text
+    def cut(word: str) -> str:
+        body = word.rstrip(":;,.)]'\"")  # the punctuation that ends it stays: "(--set xxx…[N characters]):"
+        return f"{word[:WORD_LIMIT // 2]}…[{len(body)} characters]{word[len(body):][-4:]}"
+
+    words = [word if len(word) <= WORD_LIMIT else cut(word) for word in text.split(" ")]
+    text = " ".join(words)
+    if len(text) > MESSAGE_LIMIT:
+        text = f"{text[:MESSAGE_LIMIT // 2]} …[{len(text) - MESSAGE_LIMIT * 3 // 4} characters]… {text[-MESSAGE_LIMIT // 4:]}"
+    return text
 
 
 def invalid(name: str, value: Any, allowed: str) -> InputError:
     """``name = value: allowed: ...`` for a bad argument (not a scene field) of a library function."""
-    return InputError(f"{name} = {value!r}: allowed: {allowed}", field=name, value=value, allowed=allowed,
-                      detail=f"allowed: {allowed}")
+    return InputError(f"{name} = {_SHORT_REPR.repr(value)}: allowed: {allowed}", field=name, value=value,
+                      allowed=allowed, detail=f"allowed: {allowed}")
+
+
+_SHORT_REPR = reprlib.Repr()  # a value as a message shows it: never 10 MB, never 5000 levels deep
+_SHORT_REPR.maxstring = _SHORT_REPR.maxother = 80
+_SHORT_REPR.maxlevel = 3
 
 
 class NumericalError(RuntimeError):

@@ -25,6 +25,12 @@ RANDOM_CLOSE_PACKING_2D = 0.82
 MAX_FILL_FRACTION = 0.6
 # Lattice pitch over the largest disc radius: a 2.5 % gap so no two discs start in contact.
 LATTICE_PITCH_RADII = 2.05
+# The intruder's mass over the mean bead's that the stress map validates (benchmarks/results/stress): outside it
+# contacts break at any step, and far outside (1e-31 bead masses and less) a pymunk step never returns.
+MASS_RATIO_VALIDATED = (0.01, 1000.0)
+# A scene is checked at load, before its bed has settled: with the packing predicted at RANDOM_CLOSE_PACKING_2D.
+# The settled bed's differs by a few per cent (the stress map's own cells assume 0.8); this slack allows for it.
+MASS_RATIO_SLACK = 1.05
 
 
 def max_bead_radius(scene: Scene) -> float:
@@ -47,6 +53,21 @@ def predicted_bed_height(scene: Scene) -> float:
     """Settled bed height (m) at random close packing, intruder included."""
     area = scene.beads.count * mean_bead_area(scene) + math.pi * scene.intruder.radius_m**2
     return area / (RANDOM_CLOSE_PACKING_2D * scene.box.width_m)
+
+
+def predicted_mass_ratio(scene: Scene, density_ratio: float | None = None) -> float:
+    """The intruder's mass over the mean bead's, its density ``density_ratio`` (default the scene's) times the bulk
+    density predicted at random close packing: (ρi/ρm)·φ·πR²/(π E[r²]). The world's, after settling, differs by
+    the settled packing's few per cent."""
+    ratio = scene.intruder.density_ratio if density_ratio is None else density_ratio
+    return ratio * RANDOM_CLOSE_PACKING_2D * math.pi * scene.intruder.radius_m**2 / mean_bead_area(scene)
+
+
+def density_ratio_range(scene: Scene) -> tuple[float, float]:
+    """The density ratios ρi/ρm whose predicted mass ratio lies in ``MASS_RATIO_VALIDATED`` (with its slack)."""
+    per_unit = predicted_mass_ratio(scene, 1.0)
+    low, high = MASS_RATIO_VALIDATED
+    return low / MASS_RATIO_SLACK / per_unit, high * MASS_RATIO_SLACK / per_unit
 
 
 def lattice_rows(scene: Scene) -> tuple[int, int, float]:

@@ -26,6 +26,7 @@ import math
 import numpy as np
 
 from .errors import NumericalError
+from .geometry import MASS_RATIO_VALIDATED
 from .world import World
 
 
@@ -44,7 +45,7 @@ class Guards:
         self.checks = 0
 
     # ------------------------------------------------------------------ hints
-    MASS_RATIO_VALIDATED = (0.01, 1000.0)  # intruder over bead mass: the stress map's range (benchmarks/results/stress)
+    MASS_RATIO_VALIDATED = MASS_RATIO_VALIDATED  # intruder over bead mass: the stress map's range
 
     def intruder_mass_ratio(self) -> float:
         world = self.world

@@ -22,20 +22,25 @@ import dataclasses
 import hashlib
 import json
 import math
+import os
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, cast
 
 from . import drive as _drive
-from .errors import InputError
+from .errors import InputError, invalid
 from .geometry import (
+    MASS_RATIO_VALIDATED,
     MAX_FILL_FRACTION,
     RANDOM_CLOSE_PACKING_2D,
+    density_ratio_range,
     lattice_rows,
     max_bead_radius,
     mean_bead_area,
     predicted_bed_height,
+    predicted_mass_ratio,
 )
 
 
@@ -416,19 +421,28 @@ def describe_scenes() -> list[str]:
     width = max((len(name) for name in shipped_scenes()), default=0) + 2
     for name, path in shipped_scenes().items():
         try:
-            text = tomllib.loads(path.read_text()).get("description", "")
-        except (OSError, tomllib.TOMLDecodeError):
+            text = tomllib.loads(path.read_text(encoding="utf-8")).get("description", "")
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
             text = "(unreadable)"
         lines.append(f"{name:<{width}}{text}")
     return lines
 
 
+SCENE_LIMIT_BYTES = 1_000_000  # a scene sets a few dozen fields: a bigger "scene" is something else
+SCENE_ALLOWED = "a UTF-8 TOML scene file"
+
+
 def resolve_scene_path(name_or_path: str) -> Path:
-    """A path to an existing file, or a shipped scene's name; anything else is an InputError."""
+    """A path to an existing file, or a shipped scene's name; anything else is an InputError saying what it is."""
+    from .inputs import what_it_is
+
     path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists() or "/" in name_or_path:
-        if not path.is_file():
+    if path.suffix == ".toml" or os.path.lexists(path) or "/" in name_or_path:
+        kind = what_it_is(path)
+        if kind == "missing":
             raise InputError(f"{name_or_path}: no such scene file")
+        if kind is not None:
+            raise InputError(f"{name_or_path}: {kind}, not a scene file; allowed: {SCENE_ALLOWED}")
         return path
     scenes = shipped_scenes()
     if name_or_path not in scenes:
@@ -446,27 +460,72 @@ def parse_value(text: str) -> Any:
     if text.lower() in ("nan", "+nan", "-nan", "inf", "+inf", "-inf"):
         return float(text)
     try:
-        return tomllib.loads(f"v = {text}")["v"]
+        value = tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text  # a bare word such as `tap` or `lab`
+    except RecursionError:
+        value = None
+    if value is None or _too_deep(value) is not None:
+        raise InputError(f"{text}: nested more than {MAX_NESTING} levels deep; allowed: a number, a string, true or "
+                         "false, or [low, high]")
+    return value
 
 
-def load_scene(name_or_path: str | Path, overrides: dict[str, Any] | None = None) -> Scene:
+MAX_NESTING = 8  # a valid scene nests 3 deep (section, field, a [low, high] pair); a deeper one is refused unread
+
+
+def _too_deep(value: Any) -> str | None:
+    """Where ``value`` nests deeper than ``MAX_NESTING`` levels (a dotted path), or None; without recursion, so a
+    5000-deep table is told, not a RecursionError."""
+    stack = [(value, "", 0)]
+    while stack:
+        item, where, depth = stack.pop()
+        if depth > MAX_NESTING:
+            return where
+        if isinstance(item, Mapping):
+            stack.extend((v, f"{where}.{k}" if where else str(k), depth + 1) for k, v in item.items())
+        elif isinstance(item, (list, tuple)):
+            stack.extend((v, f"{where}[{i}]", depth + 1) for i, v in enumerate(item))
+    return None
+
+
+def _checked_overrides(overrides: Any) -> dict[str, Any]:
+    """``overrides`` as a dict of dotted names (strings) to values that nest no deeper than a field's."""
+    if overrides is None:
+        return {}
+    if not isinstance(overrides, Mapping) or not all(isinstance(key, str) for key in overrides):
+        raise invalid("overrides", overrides, "a mapping of dotted field names to values, e.g. {'seed': 3}")
+    for key, value in overrides.items():
+        deep = _too_deep(value)
+        if deep is not None:
+            detail = f"{key} = a value nested more than {MAX_NESTING} levels deep; allowed: a field's value"
+            raise InputError(f"(override {key}): {detail}", field=key, override=True, detail=detail)
+    return dict(overrides)
+
+
+def load_scene(name_or_path: str | os.PathLike[str], overrides: dict[str, Any] | None = None) -> Scene:
     """Read, override and validate a scene given by shipped name or TOML path.
 
     ``overrides`` maps dotted fields to values, e.g. ``{"intruder.density_ratio": 0.2, "seed": 3}``;
     they are validated exactly like the file. Raises :class:`InputError` naming the file, the field,
     the value and what is allowed.
     """
-    path = resolve_scene_path(str(name_or_path))
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path}: cannot read the file ({exc.__class__.__name__}: {exc})") from None
+    from .inputs import read_text
+
+    if isinstance(name_or_path, bool) or not isinstance(name_or_path, (str, os.PathLike)):
+        raise invalid("name_or_path", name_or_path, "a shipped scene's name or a path to a TOML file")
+    overrides = _checked_overrides(overrides)
+    path = resolve_scene_path(os.fspath(name_or_path))
+    text = read_text(path, limit=SCENE_LIMIT_BYTES, allowed=SCENE_ALLOWED)
+    if text.startswith("\ufeff"):
+        raise InputError(f"{path}: starts with a byte-order mark (BOM, bytes ef bb bf), which TOML does not allow; "
+                         "save it as UTF-8 without a BOM")
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(f"{path}: not valid TOML ({exc})") from None
+    except RecursionError:
+        raise InputError(f"{path}: nested too deeply to read; a scene's tables are one level deep") from None
     return scene_from_dict(raw, source=str(path), name=path.stem, overrides=overrides)
 
 
@@ -549,9 +608,19 @@ def scene_from_dict(raw: dict, source: str = "<scene>", name: str = "scene",
     ``raw`` is what a TOML file holds, e.g. ``{"duration_s": 3.0, "beads": {"count": 120}}``: only what
     differs from the defaults. This is how to build a scene in code.
     """
+    if raw is not None and not isinstance(raw, Mapping):
+        raise invalid("raw", raw, "a table (dict) of fields and [sections], e.g. {'beads': {'count': 120}}")
+    for argument, text in (("source", source), ("name", name)):
+        if not isinstance(text, str):
+            raise invalid(argument, text, "a string")
+    overrides = _checked_overrides(overrides)
+    deep = _too_deep(raw)
+    if deep is not None:
+        raise InputError(f"{source}: {deep}: nested more than {MAX_NESTING} levels deep; a scene's [sections] are "
+                         "one level deep and hold numbers, strings, true/false or [low, high]", field=deep,
+                         source=source, detail=f"{deep}: nested more than {MAX_NESTING} levels deep")
     given = json.loads(json.dumps(raw, default=str)) if raw else {}  # private deep copies
     raw = json.loads(json.dumps(given))
-    overrides = dict(overrides or {})
     _apply_overrides(raw, overrides, source)
     over = set(overrides)
 
@@ -660,6 +729,13 @@ def _check_relations(scene: Scene, source: str, over: set[str]) -> None:
     if 2 * scene.tracker.margin_m >= bed - 2 * intr.radius_m and scene.tracker.margin_m > 0:
         raise fail("tracker.margin_m", scene.tracker.margin_m,
                    f"less than half the room the intruder has in the bed ({(bed - 2 * intr.radius_m) / 2:.3g} m)")
+    low, high = density_ratio_range(scene)
+    if not low <= intr.density_ratio <= high:  # far outside, the engine's step never returns (no signal ends it)
+        raise fail("intruder.density_ratio", intr.density_ratio,
+                   f"{low:.3g} to {high:.3g} for this intruder and these beads (it would weigh "
+                   f"{predicted_mass_ratio(scene):.2g} bead masses; the stress map validates "
+                   f"{MASS_RATIO_VALIDATED[0]:g}-{MASS_RATIO_VALIDATED[1]:g}; predicted at the bed's random close "
+                   f"packing {RANDOM_CLOSE_PACKING_2D:g}, as the settled density is known only after settling)")
 
 
 def field_docs() -> list[tuple[str, str, str]]:

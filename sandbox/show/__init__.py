@@ -3,3 +3,12 @@
 They read from :mod:`sandbox.core` and never step the world themselves except through
 :meth:`~sandbox.core.experiment.Experiment.advance_to`.
 """
+
+import os
+
+
+def headless_plots() -> None:
+    """Every plot here is a file drawn by matplotlib's Agg backend: a user's MPLBACKEND (one matplotlib may not even
+    know, which makes ``import matplotlib`` raise) has no say. Call before matplotlib is imported."""
+    if "MPLBACKEND" in os.environ:
+        os.environ["MPLBACKEND"] = "Agg"

@@ -7,7 +7,10 @@ import json
 import math
 from pathlib import Path
 
-import matplotlib
+from . import headless_plots
+
+headless_plots()
+import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402

@@ -26,6 +26,7 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 import pygame  # noqa: E402
 
 from ..core.experiment import Experiment  # noqa: E402
+from ..core.geometry import density_ratio_range  # noqa: E402
 from ..core.scene import Scene  # noqa: E402
 from ..core.world import World  # noqa: E402
 from .render import Renderer  # noqa: E402
@@ -115,10 +116,10 @@ class Viewer:
             s.speed = max(1 / 64, s.speed / 2)
         elif key == pygame.K_EQUALS:
             s.speed = min(8.0, s.speed * 2)
-        elif key == pygame.K_UP:
-            world.set_density_ratio(min(1000.0, world.density_ratio * 1.25))
+        elif key == pygame.K_UP:  # within the ratios a scene may set (the engine's validated intruder masses)
+            world.set_density_ratio(min(density_ratio_range(self.scene)[1], world.density_ratio * 1.25))
         elif key == pygame.K_DOWN:
-            world.set_density_ratio(max(0.01, world.density_ratio / 1.25))
+            world.set_density_ratio(max(density_ratio_range(self.scene)[0], world.density_ratio / 1.25))
         elif key == pygame.K_RIGHT:
             world.set_gamma(min(20.0, world.drive.gamma + 0.1))
         elif key == pygame.K_LEFT:
