@@ -135,3 +135,29 @@ def test_workers_of_every_command_die_with_it_even_after_kill_9(tmp_path):
         for proc in procs.values():
             if proc.poll() is None:
                 proc.kill()
+
+
+def test_workers_are_capped_at_four_per_core_and_estimates_divide_by_the_cores(tmp_path, capsys):
+    """Issue 19 class 8: a sweep refused at "~4 days on 2 workers" passed with --workers 16 on 2 cores."""
+    import sandbox as sb
+    from sandbox.cli import main
+    from sandbox.core import budget
+    from sandbox.studies.tasks import WORKERS_PER_CORE, check_workers, cores
+
+    top = WORKERS_PER_CORE * cores()
+    assert check_workers(top) == top and check_workers(None) is None
+    with pytest.raises(sb.InputError, match=rf"workers = {top + 1}: allowed: an integer from 1 to {top} "):
+        check_workers(top + 1)
+    for argv in (["sweep", "smoke", "--ratios", "0.5"], ["measure", "smoke"], ["stress", "--quick"]):
+        assert main([*argv, "--workers", str(top + 1), "--out", str(tmp_path / "never"), "--quiet"]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.splitlines() == [err] and f"--workers {top + 1}: allowed: an integer from 1 to {top}" in err, err
+    assert not (tmp_path / "never").exists()
+    # work that takes two days on every core is refused however many workers share those cores
+    per_run = budget.run_work(sb.load_scene("smoke")).seconds
+    duration = 2 * 86400 * cores() / 100 / per_run * sb.load_scene("smoke").duration_s
+    scene = sb.load_scene("smoke", {"duration_s": duration})
+    for workers in (cores(), top):
+        with pytest.raises(budget.BudgetError, match=rf"on {cores()} workers \(the limit is a day\)"):
+            sb.sweep(scene, ratios=[0.5], seeds=100, workers=workers, out=tmp_path / "never")
+    assert not (tmp_path / "never").exists()
