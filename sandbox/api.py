@@ -19,29 +19,78 @@ maps their :class:`InputError` / :class:`NumericalError` to its messages and exi
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
 import numbers
+import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, TypeVar, cast
 
 from .core.errors import InputError, NumericalError, invalid
 from .core.model import LineFit, ModelPrediction, predict
 from .core.model import fit_line as _fit_line
 from .core.outputs import check_writable, clean_for_json, output_dir, write_csv, write_json
-from .core.scene import Scene, load_scene
+from .core.scene import Scene, load_scene, validate_scene
 from .core.summary import RunSummary, Trajectory
+from .core.watchdog import stoppable
 from .studies.check import CheckResult, check_args, from_measurement, from_run, measure_settings
-from .studies.measure import measure
-from .studies.sweep import sweep
+from .studies.measure import measure as _measure
+from .studies.sweep import sweep as _sweep
 
 if TYPE_CHECKING:
     from distributed import Client
 
 __all__ = ["check", "fit_line", "load_scene", "measure", "model", "run", "sweep"]
 
+_Function = TypeVar("_Function", bound=Callable[..., Any])
 
+
+def _scene_argument(value: Any, optional: bool) -> Scene | None:
+    """A Scene checked again (``dataclasses.replace`` skips the load's checks), or one loaded by name or path."""
+    if value is None and optional:
+        return None
+    if isinstance(value, (str, os.PathLike)):
+        return load_scene(value)
+    if not isinstance(value, Scene):
+        raise invalid("scene", value, "a Scene, a shipped scene's name or a path to a TOML file")
+    return validate_scene(value)
+
+
+def _out_argument(value: Any) -> Path:
+    if isinstance(value, bool) or not isinstance(value, (str, os.PathLike)) or not str(value).strip():
+        raise invalid("out", value, "a directory path, a str or pathlib.Path (not empty: that would be the current "
+                                    "directory)")
+    return Path(value)
+
+
+def _entry_point(function: _Function) -> _Function:
+    """A public entry point: its ``scene`` (a :class:`Scene`, a name or a path) and ``out`` checked before anything
+    runs (:class:`InputError`, never a TypeError from deep inside), and Ctrl-C or SIGTERM stopping it even inside
+    an engine step that never returns (:mod:`sandbox.core.watchdog`)."""
+    signature = inspect.signature(function)
+
+    @functools.wraps(function)
+    def checked(*args: Any, **kwargs: Any) -> Any:
+        bound = signature.bind(*args, **kwargs)
+        if "scene" in bound.arguments:
+            optional = signature.parameters["scene"].default is None
+            bound.arguments["scene"] = _scene_argument(bound.arguments["scene"], optional)
+        if bound.arguments.get("out") is not None:
+            bound.arguments["out"] = _out_argument(bound.arguments["out"])
+        with stoppable():
+            return function(*bound.args, **bound.kwargs)
+
+    return cast(_Function, checked)
+
+
+sweep = _entry_point(_sweep)
+measure = _entry_point(_measure)
+
+
+@_entry_point
 def run(scene: Scene | str | Path, *, out: str | Path | None = None, progress: bool = False,
         allow_long: bool = False) -> RunSummary:
     """Shake ``scene`` and measure the intruder until its answer is known; returns the :class:`RunSummary`.
@@ -59,12 +108,15 @@ def run(scene: Scene | str | Path, *, out: str | Path | None = None, progress: b
     cannot finish within a day raises :class:`~sandbox.core.budget.BudgetError` (an :class:`InputError`)
     saying which field to change; ``allow_long=True`` runs it anyway. ``out`` is checked for writing
     first, too; a write that fails (a full disk) raises :class:`InputError` naming the file.
+
+    Ctrl-C raises KeyboardInterrupt as usual; if the engine is stuck inside one step (it never returns
+    to Python), the process ends 2 s later with ``sandbox: interrupted`` and code 130 instead
+    (:mod:`sandbox.core.watchdog`).
     """
     from .core.budget import check_run
     from .core.experiment import Experiment
 
-    if not isinstance(scene, Scene):
-        scene = load_scene(scene)
+    scene = cast(Scene, scene)  # a Scene by now (_entry_point)
     if out is not None:
         out = Path(out)
         if out.exists() and not out.is_dir():
@@ -97,11 +149,12 @@ def _positive(name: str, value: Any) -> float:
     return float(value)
 
 
+@_entry_point
 def model(density_ratio: float | None = None, *, gamma: float | None = None, nu0_per_s: float | None = None,
-          frequency_hz: float | None = None, scene: Scene | None = None) -> ModelPrediction:
+          frequency_hz: float | None = None, scene: Scene | str | Path | None = None) -> ModelPrediction:
     """The paper's reverse-buoyancy model for one drive and density ratio ρi/ρm.
 
-    Unset values come from ``scene`` when one is given (its Γ, ``model.nu0_per_s``, frequency and
+    Unset values come from ``scene`` (a :class:`Scene`, a name or a path) when one is given (its Γ, ``model.nu0_per_s``, frequency and
     ``intruder.density_ratio``), else from the paper: Γ = 4.7, ν0 = 840 s⁻¹, 11.7 Hz (``density_ratio``
     is then required). Returns the closed form v = F(ρi/ρm − 1), F = g/(π ν0)(tan α − α),
     α = arccos(1/Γ), and the cycle-by-cycle integration of its equation (1); velocities in mm/s.
@@ -109,7 +162,7 @@ def model(density_ratio: float | None = None, *, gamma: float | None = None, nu0
     Gutiérrez, Pozo, Reyes, Paredes, Drake, Ott, "Simple model for reverse buoyancy in a vibrated
     granular system", arXiv:cond-mat/0211116.
     """
-    if scene is not None:
+    if isinstance(scene, Scene):  # a name or path was loaded (_entry_point)
         gamma = scene.shaking.gamma if gamma is None else gamma
         nu0_per_s = scene.model.nu0_per_s if nu0_per_s is None else nu0_per_s
         frequency_hz = scene.shaking.frequency_hz if frequency_hz is None else frequency_hz
@@ -133,6 +186,13 @@ def fit_line(ratios: Sequence[float], velocities: Sequence[float], errors: Seque
     its standard error. Raises :class:`InputError` for fewer than two distinct ratios or bad errors.
     """
     _positive("gamma", gamma)
+    columns = {"ratios": ratios, "velocities": velocities, **({} if errors is None else {"errors": errors})}
+    for name, values in columns.items():
+        _numbers(name, values)
+    lengths = {name: len(values) for name, values in columns.items()}
+    if len(set(lengths.values())) > 1:
+        raise InputError(f"{', '.join(lengths)}: allowed: sequences of equal length (these have "
+                         f"{', '.join(map(str, lengths.values()))})", field="ratios")
     try:
         return _fit_line(ratios, velocities, errors, gamma=float(gamma))
     except InputError:
@@ -141,6 +201,16 @@ def fit_line(ratios: Sequence[float], velocities: Sequence[float], errors: Seque
         raise InputError(str(exc)) from None
 
 
+def _numbers(name: str, values: Any) -> None:
+    """``values`` a sequence of real numbers (finite or not: the fit says which it cannot take)."""
+    if isinstance(values, (str, bytes, Mapping)) or not (hasattr(values, "__len__") and hasattr(values, "__iter__")):
+        raise invalid(name, values, "a sequence of numbers, e.g. [0.2, 5]")
+    for index, value in enumerate(values):
+        if isinstance(value, bool) or not isinstance(value, numbers.Real):
+            raise invalid(f"{name}[{index}]", value, "a number")
+
+
+@_entry_point
 def check(scene: Scene | str | Path, *, quick: bool = False, workers: int | None = None,
           dask: str | Client | None = None,
           progress: bool = False, allow_long: bool = False) -> CheckResult:

@@ -19,7 +19,7 @@ from .errors import NumericalError
 from .guards import Guards
 from .model import predict
 from .progress import Progress
-from .scene import Scene
+from .scene import Scene, validate_scene
 from .summary import GAS_FIELDS, RunSummary, Trajectory
 from .tracker import IntruderTracker, direction
 from .world import World
@@ -35,7 +35,7 @@ class Experiment:
     """Shakes a scene's world and measures the intruder until the answer is known."""
 
     def __init__(self, scene: Scene, world: World | None = None):
-        self.scene = scene
+        self.scene = scene = validate_scene(scene)  # InputError for a non-scene or a dataclasses.replace'd bad one
         wall_start = time.perf_counter()
         self.world = world if world is not None else World(scene)
         self.build_wall_time_s = time.perf_counter() - wall_start

@@ -666,6 +666,33 @@ def scene_from_dict(raw: dict, source: str = "<scene>", name: str = "scene",
     return scene
 
 
+def validate_scene(scene: Any, name: str = "scene") -> Scene:
+    """``scene`` itself when it is a valid :class:`Scene`, else :class:`InputError` (argument ``name``).
+
+    A scene changed with ``dataclasses.replace`` skipped the checks of :func:`load_scene`; the entry points
+    (``sb.run``, ``sb.sweep``, ``Experiment``, ...) check it again: every field and relation, as the file's
+    (milliseconds), and Γ and the amplitude against each other (replace one and the other is stale).
+    """
+    if not isinstance(scene, Scene):
+        raise invalid(name, scene, "a Scene (from load_scene or scene_from_dict)")
+    raw: dict[str, Any] = {key: getattr(scene, key) for key in TOP_LEVEL}
+    for section, cls in ALL_SECTIONS.items():
+        value = getattr(scene, section)
+        if not isinstance(value, cls):
+            raise _fail(scene.source, section, value, f"a {cls.__name__} section (change a scene with "
+                        "with_overrides, or dataclasses.replace of its sections)", False)
+        table = {k: v for k, v in dataclasses.asdict(cast(Any, value)).items() if v is not None}
+        if table:  # an [expect] with nothing set is no [expect] table
+            raw[section] = table
+    raw["shaking"].pop("amplitude_m", None)  # resolved from gamma again, then compared
+    rebuilt = scene_from_dict(raw, source=f"{scene.source} (as changed)", name=scene.name)
+    given, resolved = scene.shaking.amplitude_m, cast(float, rebuilt.shaking.amplitude_m)  # resolved: never None
+    if not (isinstance(given, (int, float)) and math.isclose(given, resolved, rel_tol=1e-9)):
+        raise _fail(f"{scene.source} (as changed)", "shaking.amplitude_m", given, f"the amplitude shaking.gamma = {scene.shaking.gamma:g}"
+                    f" gives ({resolved:.6g} m); change the drive with with_overrides, which keeps both", False)
+    return scene
+
+
 def _resolve_shaking(shaking: Shaking, table: dict, source: str, over: set[str]) -> Shaking:
     if shaking.gamma is not None and shaking.amplitude_m is not None:
         raise _fail(source, "shaking.amplitude_m", shaking.amplitude_m,
