@@ -63,6 +63,7 @@ def smoke_with_force_models() -> dict:
 
 def measure(args: list[str]) -> dict:
     """In the pinned child: ``scene overrides_json timed_s chunk_s`` -> µs per physics step by part."""
+    from ...core.errors import NumericalError
     from ...core.experiment import Experiment
     from ...core.scene import load_scene
 
@@ -81,21 +82,26 @@ def measure(args: list[str]) -> dict:
     strobe = {"strobe": 0.0, "guards": 0.0, "strobes": 0}
     timed_wall = untimed_wall = 0.0
     untimed_steps = 0
-    for _ in range(max(1, round(timed_s / chunk_s))):
-        with _strobe_timed(experiment, strobe):
-            pipeline.timing = True
+    try:
+        for _ in range(max(1, round(timed_s / chunk_s))):
+            with _strobe_timed(experiment, strobe):
+                pipeline.timing = True
+                start = time.perf_counter()
+                try:
+                    experiment.advance_to(world.step_count + chunk)
+                finally:  # a guard that trips mid-chunk: the steps timed and the wall time still match
+                    timed_wall += time.perf_counter() - start
+                    pipeline.timing = False
+            first = world.step_count
             start = time.perf_counter()
             experiment.advance_to(world.step_count + chunk)
-            timed_wall += time.perf_counter() - start
-            pipeline.timing = False
-        first = world.step_count
-        start = time.perf_counter()
-        experiment.advance_to(world.step_count + chunk)
-        untimed_wall += time.perf_counter() - start
-        untimed_steps += world.step_count - first
-        if experiment.done:  # a tripped guard: what was timed so far still stands, said in the result
-            break
+            untimed_wall += time.perf_counter() - start
+            untimed_steps += world.step_count - first
+    except NumericalError:  # a tripped guard: what was timed before it still stands, and the result says so
+        pass
     steps = pipeline.timed_steps
+    if steps == 0:
+        raise NumericalError(f"{name}: no physics step was timed ({experiment.error or experiment.stop_reason})")
     us = {part: 1e6 * pipeline.stage_seconds[part] / steps for part in PIPELINE_PARTS}
     per_model = {model: 1e6 * seconds / steps for model, seconds in pipeline.model_seconds.items()}
     us["strobe_guards"] = 1e6 * strobe["guards"] / steps
