@@ -127,6 +127,13 @@ def _on_sigterm(signum, frame):
     raise _Terminated()
 
 
+def _path(text: str) -> Path:
+    """A path flag's value; an empty one is refused (``Path("")`` is the current directory, which nobody meant)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path; allowed: a file or directory name")
+    return Path(text)
+
+
 def _add_scene_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("scene", help="a shipped scene name (see `sandbox list`) or a path to a TOML file")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
@@ -151,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     run = sub.add_parser("run", help="shake a scene and measure the intruder's velocity")
     _add_scene_args(run)
-    run.add_argument("--out", type=Path, help="directory for trajectory.csv and summary.json")
+    run.add_argument("--out", type=_path, help="directory for trajectory.csv and summary.json")
     run.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     _add_allow_long(run)
     _add_quiet(run)
@@ -161,7 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
     model.add_argument("--nu0", type=float, default=840.0, help="drag constant ν0 in 1/s (default 840)")
     model.add_argument("--ratio", type=float, default=None, help="density ratio ρi/ρm")
     model.add_argument("--frequency-hz", type=float, default=11.7, help="drive frequency (default 11.7)")
-    model.add_argument("--fit", type=Path, metavar="CSV",
+    model.add_argument("--fit", type=_path, metavar="CSV",
                        help="fit F and ν0 to a CSV with columns density_ratio, velocity_mm_s "
                             "[, velocity_se_mm_s] (a sweep's results.csv works)")
     model.add_argument("--json", action="store_true", help="print one JSON object")
@@ -174,7 +181,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_argument("--side", action="append", default=[], metavar="LABEL:FIELD=V[,FIELD=V]",
                         help="a panel of the first scene with its own overrides, e.g. 'light:intruder.density_ratio=0.2'"
                              " (repeatable; replaces the positional panels)")
-    render.add_argument("--out", type=Path, required=True, help="FILE.mp4, FILE.gif, or a directory for PNG frames")
+    render.add_argument("--out", type=_path, required=True, help="FILE.mp4, FILE.gif, or a directory for PNG frames")
     render.add_argument("--fps", type=float, default=30.0, help="frames per second of video (default 30)")
     render.add_argument("--size", default="1280x720", help="WIDTHxHEIGHT in pixels (default 1280x720)")
     render.add_argument("--speed", type=float, default=1.0, help="simulated seconds per video second (0.25: slow motion)")
@@ -198,12 +205,12 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--list", action="store_true", help="name the cases")
     bench.add_argument("--quick", action="store_true", help="small versions (seconds), as the tests run them")
     bench.add_argument("--json", action="store_true", help="print one JSON object with every result")
-    bench.add_argument("--out", type=Path, help="results directory (default benchmarks/results; with --quick a "
+    bench.add_argument("--out", type=_path, help="results directory (default benchmarks/results; with --quick a "
                        "scratch directory, never the committed results)")
 
     stress = sub.add_parser("stress", help="stability map over dt x (Γ, mass ratio, restitution, iterations, beads)")
     stress.add_argument("--quick", action="store_true", help="a few cells only (seconds)")
-    stress.add_argument("--out", type=Path, default=Path("stress"), help="directory (default ./stress)")
+    stress.add_argument("--out", type=_path, default=Path("stress"), help="directory (default ./stress)")
     stress.add_argument("--workers", type=int, help="worker processes (default: one per core)")
     stress.add_argument("--set", dest="overrides", action="append", default=[], metavar="FIELD=VALUE",
                         help="override a field in every cell (repeatable)")
@@ -220,7 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     where = sweep.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, help="local worker processes (default: one per core)")
     where.add_argument("--dask", metavar="ADDRESS", help="submit to an existing Dask scheduler, e.g. tcp://host:8786")
-    sweep.add_argument("--out", type=Path, required=True, help="directory for results.csv, fit.json, comparison.png")
+    sweep.add_argument("--out", type=_path, required=True, help="directory for results.csv, fit.json, comparison.png")
     _add_allow_long(sweep)
     _add_quiet(sweep)
     _add_measure_parser(sub)
@@ -256,7 +263,7 @@ def _add_measure_parser(sub) -> None:
     where.add_argument("--dask", metavar="ADDRESS", help="run on an existing Dask scheduler, e.g. tcp://host:8786")
     measure.add_argument("--max-seeds", type=int, default=None,
                          help="give up after this many seeds (default 100)")
-    measure.add_argument("--out", type=Path, help="directory for results.csv (as a sweep's) and measure.json; "
+    measure.add_argument("--out", type=_path, help="directory for results.csv (as a sweep's) and measure.json; "
                                                   "resumable")
     measure.add_argument("--json", action="store_true", help="print exactly one JSON object on stdout")
     _add_allow_long(measure)
@@ -664,8 +671,6 @@ def cmd_render(args) -> int:
     _positive("--duration", args.duration)
     size = parse_size(args.size)
     scenes, labels = _render_panels(args)
-    if args.out.exists() and args.out.suffix.lower() not in (".mp4", ".gif") and not args.out.is_dir():
-        raise InputError(f"--out {args.out}: allowed: a .mp4 or .gif file, or a directory for PNG frames")
     with _in_cli_words(RENDER_FLAGS):
         plan = check_render(scenes, args.out, args.fps, size, args.speed, args.duration, args.allow_long)
     if plan["warning"]:

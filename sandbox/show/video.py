@@ -23,7 +23,7 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 import pygame  # noqa: E402
 
-from ..core import budget  # noqa: E402
+from ..core import budget, watchdog  # noqa: E402
 from ..core.errors import InputError, NumericalError  # noqa: E402
 from ..core.experiment import Experiment  # noqa: E402
 from ..core.outputs import output_dir  # noqa: E402
@@ -46,6 +46,7 @@ def check_render(scenes, out: Path, fps: float, size: tuple[int, int], speed: fl
     through. Returns ``frames``, ``seconds``, ``gif_bytes`` and ``warning`` (a line to show, or None:
     a GIF of more than 50 MB).
     """
+    check_frames(scenes, out, fps, size, speed)
     limit = duration_s if duration_s is not None else max(scene.duration_s for scene in scenes)
     frames = math.floor(limit / speed * fps) + 1 if math.isfinite(limit / speed * fps) else math.inf
     kind = Path(out).suffix.lower()
@@ -75,10 +76,46 @@ def check_render(scenes, out: Path, fps: float, size: tuple[int, int], speed: fl
         detail = f"about {gif_bytes / 1e9:.3g} GB of GIF ({frames:.3g} frames of {size[0]}x{size[1]}); {advice}"
         raise budget.BudgetError(f"{out}: {detail} ({budget.ALLOW})", field="out", value=str(out),
                                  detail=f"{detail} ({budget.ALLOW})")
+    dt = min(scene.solver.dt_s for scene in scenes)
+    if fps * dt > speed * (1 + 1e-9):  # frames would repeat a physics step
+        raise _refused("fps", f"{fps:g}", f"more than one frame per physics step ({dt:g} s; at speed {speed:g}, at "
+                                          f"most {speed / dt:g} frames per second); lower fps or raise speed")
     warning = None
     if gif_bytes > GIF_WARN_BYTES:
         warning = f"{out}: this GIF will be up to about {gif_bytes / 1e6:.0f} MB ({frames:.3g} frames); {advice}"
     return {"frames": frames, "seconds": seconds, "gif_bytes": gif_bytes, "warning": warning}
+
+
+MIN_FPS = 0.01  # ffmpeg's mp4 muxer refuses 1e-6 ("Invalid argument") and 1e-300 is 0 as its rational
+MIN_PANEL_PX = 64  # the smallest --size: narrower panels have no room for the bed, let alone its HUD
+
+
+def _refused(name: str, value, detail: str) -> InputError:
+    return InputError(f"{name} = {value}: {detail}", field=name, value=value, detail=detail)
+
+
+def check_frames(scenes, out, fps: float, size: tuple[int, int], speed: float = 1.0) -> None:
+    """Refuse a render that cannot come out right, before anything is built (:class:`InputError` naming ``out``,
+    ``fps`` or ``size``): ``out`` empty, a directory named like a video or a file not named like one; frames
+    slower than ffmpeg takes; panels narrower than 64 pixels. (Frames faster than one per physics step are
+    refused by :func:`check_render` once the budget has said whether ``speed`` or ``fps`` is the trouble.)"""
+    out_text = str(out)
+    out = Path(out)
+    kind = out.suffix.lower()
+    if not out_text.strip():
+        raise _refused("out", repr(out_text), "empty; allowed: a FILE.mp4, FILE.gif or a directory for PNG frames")
+    if kind in VIDEO_SUFFIXES and out.is_dir():
+        raise _refused("out", out_text, f"a directory; allowed: a {kind} file to write (PNG frames go into a "
+                                        "directory not named like a video)")
+    if kind not in VIDEO_SUFFIXES and out.exists() and not out.is_dir():
+        raise _refused("out", out_text, "allowed: a .mp4 or .gif file, or a directory for PNG frames")
+    if not fps >= MIN_FPS:
+        raise _refused("fps", f"{fps:g}", f"allowed: at least {MIN_FPS:g} frames per second")
+    panels = len(scenes)
+    if size[0] // panels < MIN_PANEL_PX:
+        raise _refused("size", f"{size[0]}x{size[1]}", f"{panels} panels side by side need {MIN_PANEL_PX} pixels "
+                                                       f"each; allowed: a width of at least {panels * MIN_PANEL_PX} "
+                                                       "(or fewer panels)")
 
 
 class FrameSink:
@@ -91,18 +128,32 @@ class FrameSink:
         self.frames = 0
         self.kind = self.out.suffix.lower() if self.out.suffix.lower() in VIDEO_SUFFIXES else "png"
         self._writer = None
+        self.partial: Path | None = None
         if self.kind == "png":
             self.out.mkdir(parents=True, exist_ok=True)
             return
-        import imageio_ffmpeg
-
         self.out.parent.mkdir(parents=True, exist_ok=True)
-        self.partial = self.out.with_name(f".{self.out.stem}.partial{self.out.suffix}")
+        partial = self.out.with_name(f".{self.out.stem}.partial{self.out.suffix}")
         try:  # ffmpeg would only say "broken pipe": find out here, with the OS's reason, whether the file can be made
-            with open(self.partial, "wb"):
+            with open(partial, "wb"):
                 pass
         except OSError as exc:
             raise OSError(exc.errno, exc.strerror, str(self.out)) from None
+        self.partial = partial
+        try:
+            self._start_ffmpeg(size, fps)
+        except BaseException:
+            self.close(keep=False)
+            raise
+
+    def discard(self) -> None:
+        """Remove the half-written video (all the watchdog may do when it ends the process: the writer stays)."""
+        if self.partial is not None:
+            self.partial.unlink(missing_ok=True)
+
+    def _start_ffmpeg(self, size: tuple[int, int], fps: float) -> None:
+        import imageio_ffmpeg
+
         if self.kind == ".mp4":
             self._writer = imageio_ffmpeg.write_frames(
                 str(self.partial), size, fps=fps, codec="libx264", pix_fmt_out="yuv420p", quality=None,
@@ -185,8 +236,8 @@ class FrameSink:
                         or "No space" in reason):
                     raise self._ffmpeg_failed(RuntimeError("ffmpeg wrote nothing"))
                 os.replace(self.partial, self.out)
-            elif self.partial.exists():
-                self.partial.unlink()
+        if not keep:
+            self.discard()
 
 
 def render_video(experiments: list[Experiment], labels: list[str], out: Path, fps: float = 30.0,
@@ -204,44 +255,27 @@ def render_video(experiments: list[Experiment], labels: list[str], out: Path, fp
 
 
 def _render(experiments, renderers, panel_w, surface, out, fps, size, speed, duration_s, progress) -> dict:
-    panels = len(experiments)
     dt = experiments[0].world.dt
     limit = duration_s if duration_s is not None else max(exp.scene.duration_s for exp in experiments)
     total_frames = int(limit / speed * fps) + 1
-    sink = FrameSink(out, size, fps)
+    sink = None
     bar = Progress(total_frames, f"render {out.name}", enabled=progress)
-    draw_time = 0.0
-    error: NumericalError | None = None
     start = time.perf_counter()
     try:
-        for frame in range(total_frames):
-            target_step = int(round(frame * speed / fps / dt))  # exact frame time from the frame index
-            for exp in experiments:
-                if not exp.done:
-                    try:
-                        exp.advance_to(target_step)
-                    except NumericalError as exc:  # this side stops (its HUD says why); the others go on
-                        error = error or exc
-            tick = time.perf_counter()
-            for index, renderer in enumerate(renderers):
-                renderer.draw(surface, (index * panel_w, 0))
-            if panels > 1:
-                for index in range(1, panels):
-                    pygame.draw.line(surface, (60, 60, 70), (index * panel_w, 0), (index * panel_w, size[1]), 2)
-            draw_time += time.perf_counter() - tick
-            sink.write(surface)
-            bar.update(frame + 1, f"frame {frame + 1}/{total_frames}")
-            if all(exp.done for exp in experiments) and frame * speed / fps >= max(exp.world.time_s for exp in experiments):
-                break
+        sink = FrameSink(out, size, fps)
+        with watchdog.if_abandoned(sink.discard):  # the process ends from inside a step that never returns
+            draw_time, error = _frames(experiments, renderers, panel_w, surface, sink, bar, fps, speed, dt,
+                                       total_frames)
+            sink.close(keep=True)  # a GIF's palette pass runs here: an interrupt in it is cleaned up as well
     except BaseException:
-        try:
-            sink.close(keep=False)
-        except Exception:  # the first error is the one to tell
-            pass
+        if sink is not None:
+            try:
+                sink.close(keep=False)
+            except Exception:  # the first error is the one to tell
+                pass
         raise
     finally:
         bar.close()
-    sink.close(keep=True)
     wall = time.perf_counter() - start
     figures = {"frames": sink.frames, "fps": fps, "size": list(size), "speed": speed, "wall_time_s": wall,
                "draw_ms_per_frame": 1e3 * draw_time / max(sink.frames, 1),
@@ -249,3 +283,29 @@ def _render(experiments, renderers, panel_w, surface, out, fps, size, speed, dur
     if error is not None:
         raise NumericalError(str(error), {**error.diagnostics, "render": figures})
     return figures
+
+
+def _frames(experiments, renderers, panel_w, surface, sink, bar, fps, speed, dt, total_frames):
+    """Advance, draw and send every frame: (seconds spent drawing, the first guard that tripped or None)."""
+    panels, size = len(experiments), surface.get_size()
+    draw_time = 0.0
+    error: NumericalError | None = None
+    for frame in range(total_frames):
+        target_step = int(round(frame * speed / fps / dt))  # exact frame time from the frame index
+        for exp in experiments:
+            if not exp.done:
+                try:
+                    exp.advance_to(target_step)
+                except NumericalError as exc:  # this side stops (its HUD says why); the others go on
+                    error = error or exc
+        tick = time.perf_counter()
+        for index, renderer in enumerate(renderers):
+            renderer.draw(surface, (index * panel_w, 0))
+        for index in range(1, panels):
+            pygame.draw.line(surface, (60, 60, 70), (index * panel_w, 0), (index * panel_w, size[1]), 2)
+        draw_time += time.perf_counter() - tick
+        sink.write(surface)
+        bar.update(frame + 1, f"frame {frame + 1}/{total_frames}")
+        if all(exp.done for exp in experiments) and frame * speed / fps >= max(exp.world.time_s for exp in experiments):
+            break
+    return draw_time, error
