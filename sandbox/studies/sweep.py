@@ -23,6 +23,10 @@ the parts that live in their own modules: :mod:`~sandbox.studies.plan` (the argu
   ``out``, and ``out/sweep.json`` records what the directory is a sweep of, so reusing it for another
   scene or other overrides is refused. Adding ratios, seeds or varied values to the same sweep is what
   a resume does.
+* **To a precision** (``precision``): instead of a fixed number of seeds, every ratio is measured with
+  :func:`sandbox.measure`'s rule (its seed mean to ±``precision``, or still, or ``max_seeds``), all
+  ratios' seeds scheduled together over the workers, each ratio pooled in its seed order so the
+  answer does not depend on the executor; ``fit.json`` holds each ratio's answer and interval.
 * Bounded work: the sweep's runs are estimated before anything starts (:mod:`sandbox.core.budget`)
   and one that cannot finish in a day is refused unless ``allow_long``.
 """
@@ -35,7 +39,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from ..core import budget
-from ..core.errors import ExecutorError
+from ..core.errors import ExecutorError, InputError, NumericalError
 from ..core.outputs import clean_for_json, write_json
 from ..core.progress import Progress
 from ..core.scene import Scene, load_scene, scene_from_dict
@@ -47,6 +51,7 @@ from .plan import (
     Task,
     estimate,
     plan,
+    plan_conditions,
     ratio_list,
     run_task,
     seed_count,
@@ -63,7 +68,8 @@ __all__ = ["COLUMNS", "OWNED", "ResultsFile", "SweepLock", "Task", "aggregate", 
 
 def sweep(scene: Scene | str | Path, *, ratios: Sequence[float], seeds: int | Sequence[int] | None = None,
           vary: Mapping[str, Sequence] | None = None, workers: int | None = None, dask=None,
-          out: str | Path | None = None, progress: bool = False, allow_long: bool = False) -> list[RunSummary]:
+          out: str | Path | None = None, progress: bool = False, allow_long: bool = False,
+          precision: float | None = None, max_seeds: int | None = None) -> list:
     """Run ``scene`` at each density ratio ρi/ρm for each seed (crossed with ``vary``); one summary per run.
 
     ``scene``: a :class:`~sandbox.core.scene.Scene`, a shipped scene's name or a TOML path.
@@ -86,11 +92,25 @@ def sweep(scene: Scene | str | Path, *, ratios: Sequence[float], seeds: int | Se
     Bad arguments raise :class:`~sandbox.core.errors.InputError` before anything runs. Runs lost with
     their workers (or their scheduler) raise :class:`~sandbox.core.errors.ExecutorError` at the end,
     or at once when no worker is left; what finished is recorded and calling again runs the rest.
+
+    ``precision`` (instead of ``seeds``): measure every ratio with :func:`sandbox.measure`'s rule, seeds
+    ``scene.seed, scene.seed + 1, ...`` until its seed mean is known to ±``precision``, or shown still,
+    or ``max_seeds`` (default 100) seeds; all ratios' seeds share the workers. Returns one
+    :class:`~sandbox.studies.measure.Measurement` per (varied values, ratio), in that order, the same
+    for any executor; ``fit.json``'s ``per_ratio`` entries are those answers and the line is fitted to
+    the seeds they pooled. A seed whose run tripped a guard ends its ratio's measurement; the others go
+    on, and :class:`~sandbox.core.errors.NumericalError` (with ``measurements``) is raised at the end.
     """
     if not isinstance(scene, Scene):
         scene = load_scene(scene)
     ratios_ = ratio_list(ratios)
     table = vary_table(vary)
+    if precision is not None:
+        return _sweep_to_precision(scene, ratios_, table, seeds, precision, max_seeds, workers, dask, out, progress,
+                                   allow_long)
+    if max_seeds is not None:
+        raise InputError("max_seeds: only with precision (it bounds each ratio's seeds until the precision)",
+                         field="max_seeds", value=max_seeds, detail="allowed only with precision")
     seeds = DEFAULT_SEEDS if seeds is None else seeds
     counts = {f"vary[{k}]": len(v) for k, v in table.items()}
     counts.update(ratios=len(ratios_), seeds=seed_count(seeds))
@@ -156,6 +176,65 @@ def _sweep_runs(tasks: list[Task], store: Store | None, workers: int | None, das
     _write_answer(store, rows, aggregate(rows, _scene_gamma(tasks[0])),
                   {"runs": len(rows), "ran_now": len(todo), "wall_time_s": wall, "executor": name})
     return [summaries[task.task_id] for task in tasks]
+
+
+def _sweep_to_precision(scene: Scene, ratios: list[float], table: dict, seeds, precision, max_seeds, workers, dask,
+                        out, progress: bool, allow_long: bool) -> list:
+    """``sweep(..., precision=P)``: every (varied values, ratio) measured by :func:`sandbox.measure`'s rule."""
+    from .measure import DEFAULT_MAX_SEEDS, check_precision, measure_conditions
+
+    if seeds is not None:
+        raise InputError(f"seeds = {seeds!r}: not with precision (each ratio runs seeds until its answer is known); "
+                         "allowed: max_seeds to bound them", field="seeds", value=seeds,
+                         detail="not with precision (each ratio runs seeds until its answer is known); allowed: "
+                                "max_seeds to bound them")
+    precision, max_seeds = check_precision(precision, DEFAULT_MAX_SEEDS if max_seeds is None else max_seeds)
+    counts = {f"vary[{k}]": len(v) for k, v in table.items()}
+    counts.update(ratios=len(ratios), max_seeds=max_seeds)
+    budget.check_tasks(counts, {"max_seeds": max_seeds, "ratios": ratios}, allow_long)
+    workers = check_executor(workers, dask)
+    conditions = plan_conditions(scene, ratios, list(range(scene.seed, scene.seed + max_seeds)), table)
+    start = time.perf_counter()
+    with contextlib.ExitStack() as stack:
+        store = None if out is None else stack.enter_context(open_store(out, scene, table))
+        ran = {} if store is None else dict(store.done)
+        measurements = measure_conditions(conditions, precision=precision, max_seeds=max_seeds, workers=workers,
+                                          dask=dask, store=store, progress=progress, allow_long=allow_long,
+                                          label=f"sweep {scene.name}")
+        if store is not None:
+            pooled_ids = set()
+            measured: dict[str, list[dict]] = {}
+            for condition, m in zip(conditions, measurements):
+                # the seeds pooled, and the one that ended the ratio (the first after them) when one did
+                counted = condition.tasks[:m.seeds_used + (m.stop_reason == "seed_failed")]
+                pooled_ids.update(task.task_id for task in counted)
+                measured.setdefault(condition.group, []).append(_per_ratio(m))
+            rows = [row for row in store.results.load() if row["scene_hash"] in pooled_ids]
+            _write_answer(store, rows, aggregate(rows, scene.shaking.gamma, measured),
+                          {"runs": len(rows), "ran_now": len(set(store.done) - set(ran)),
+                           "wall_time_s": time.perf_counter() - start, "executor": measurements[0].executor,
+                           "precision": precision, "max_seeds": max_seeds})
+    failed = [m for m in measurements if m.stop_reason == "seed_failed"]
+    if failed:
+        error = NumericalError(f"density ratio {failed[0].density_ratio:g}: {failed[0].error}"
+                               + (f" (and {len(failed) - 1} more ratios)" if len(failed) > 1 else ""))
+        error.measurements = measurements
+        raise error
+    return measurements
+
+
+def _per_ratio(m) -> dict:
+    """One ratio's entry in a precision sweep's fit.json: the measurement's answer, its interval and its rule."""
+    entry = {"density_ratio": m.density_ratio, "runs": m.seeds_used, "runs_with_velocity": m.seeds_used,
+             "failed": int(m.stop_reason == "seed_failed")}
+    if m.velocity_mm_s is not None:  # as per_ratio_means: no mean, no key (the plot draws what has one)
+        entry.update(mean_velocity_mm_s=m.velocity_mm_s, ci95_mm_s=m.ci95_mm_s, rel_ci95=m.rel_ci95)
+    entry.update(direction=m.direction, stop_reason=m.stop_reason, reached=m.reached,
+                 still_below_mm_s=m.still_below_mm_s, seeds=m.seeds, velocities_mm_s=m.velocities_mm_s,
+                 velocity_sources=m.velocity_sources, model_velocity_mm_s=m.model_velocity_mm_s)
+    if m.error:
+        entry["error"] = m.error
+    return entry
 
 
 def _write_answer(store: Store, rows: list[dict], fit: dict, about: dict) -> None:
