@@ -144,3 +144,28 @@ def test_a_duplicated_line_is_counted_once_by_the_sweep_and_dropped_from_the_fil
     assert code == 0 and json.loads(stdout)["seeds_recorded"] == 2
     ids = [row["task_id"] for row in _rows(out)]
     assert len(ids) == len(set(ids)) == 5
+
+
+def test_a_folder_written_by_an_older_version_resumes_and_another_conditions_is_still_refused(tmp_path):
+    out = tmp_path / "sweep"
+    argv = ["sweep", "smoke", "--ratios", "0.5,3", "--seeds", "2", "--workers", "2", "--out", str(out), *QUICK]
+    assert _cli(argv)[0] == 0
+    # as an older version wrote it: its condition hash over every field (an option added since, at its default,
+    # changes that one), and results.csv without the summary columns added since
+    manifest = json.loads((out / "sweep.json").read_text())
+    manifest.pop("condition_hash_version")
+    manifest["condition_hash"] = "0123456789abcdef"
+    (out / "sweep.json").write_text(json.dumps(manifest))
+    with open(out / "results.csv", newline="") as handle:
+        rows = list(csv.reader(handle))
+    with open(out / "results.csv", "w", newline="") as handle:
+        csv.writer(handle, lineterminator="\n").writerows(row[:-2] for row in rows)
+    assert _cli(argv)[0] == 0 and _ran_now(out) == 0
+    header = (out / "results.csv").read_text().splitlines()[0].split(",")
+    assert header == rows[0] and len(_rows(out)) == 4 and _rows(out)[0][rows[0][-1]] == ""
+    assert json.loads((out / "sweep.json").read_text())["condition_hash_version"] == 2
+    # an old folder of other physics is refused by its rows
+    manifest.pop("measure_density_ratio", None)
+    (out / "sweep.json").write_text(json.dumps(manifest))
+    code, _, err = _cli([*argv, "--set", "shaking.gamma=3"])
+    assert code == 2 and "holds a sweep of smoke" in err, err

@@ -372,6 +372,14 @@ class Scene:
         A sweep identifies each run by it (its resolved physics, not how its fields were spelled), and
         plans 100 000 seeds in a moment this way.
         """
+        fields = self.hashed_fields()
+        fields["seed"] = _SEED_MARK
+        head, tail = json.dumps(fields, sort_keys=True, separators=(",", ":")).split(f'"seed":{_SEED_MARK}')
+        return [hashlib.sha256(f'{head}"seed":{int(seed)}{tail}'.encode()).hexdigest()[:16] for seed in seeds]
+
+    def hashed_fields(self) -> dict:
+        """What :attr:`content_hash` covers: :meth:`to_dict` without the options that change nothing at their
+        defaults (so results made before those options existed keep their hashes, and their folders resume)."""
         fields = self.to_dict()
         box = fields["box"]
         if not box["front_back_friction"]:  # off, the cell's thickness changes nothing: hashes of
@@ -381,9 +389,7 @@ class Scene:
         for key, default in (("front_back_static", False), ("front_back_load", "contacts")):
             if box[key] == default or "front_back_friction" not in box:
                 del box[key]
-        fields["seed"] = _SEED_MARK
-        head, tail = json.dumps(fields, sort_keys=True, separators=(",", ":")).split(f'"seed":{_SEED_MARK}')
-        return [hashlib.sha256(f'{head}"seed":{int(seed)}{tail}'.encode()).hexdigest()[:16] for seed in seeds]
+        return fields
 
     def drive(self) -> _drive.Drive:
         s = self.shaking

@@ -10,7 +10,8 @@ another condition; the :class:`Store` it yields records each finished run and re
   :meth:`ResultsFile.load` is the one reader: a torn last line is dropped, a run is read once however
   often its line appears (a run is its resolved physics, ``scene_hash``), and a run that failed for no
   physical reason (its worker died or the scheduler went away: only older versions recorded those) is
-  dropped so that it runs again; the file is rewritten without them.
+  dropped so that it runs again; the file is rewritten without them. A file an older version wrote
+  with fewer summary columns is rewritten with the current ones (its runs' new cells empty).
 * ``.sweep.lock``: one command at a time writes to a folder (the lock holds the pid; a second command is
   refused, a lock left by a dead process is taken over).
 * ``sweep.json``: what the folder is a sweep of (the scene's condition hash: every field but the density
@@ -78,15 +79,17 @@ class ResultsFile:
         if not lines:
             return []
         header = next(csv.reader([lines[0]]))
-        if header != COLUMNS:
+        if header != COLUMNS and not (set(header) <= set(COLUMNS) and len(set(header)) == len(header)):
             raise InputError(f"{self.path}: written by another version of sandbox (columns differ); "
                              "allowed: a results.csv with the current columns, or a new output directory")
-        rows, good, seen, dropped = [], [lines[0]], set(), []
+        # an older version's file (fewer summary columns) is read with those cells empty and rewritten below
+        upgraded = header != COLUMNS
+        rows, good, seen, dropped = [], [_line(COLUMNS) if upgraded else lines[0]], set(), []
         for line in lines[1:]:
             fields = next(csv.reader([line]), [])
-            if not (line.endswith("\n") and len(fields) == len(COLUMNS)):
+            if not (line.endswith("\n") and len(fields) == len(header)):
                 continue  # torn: killed mid-write
-            row = dict(zip(COLUMNS, fields))
+            row = {**dict.fromkeys(COLUMNS, ""), **dict(zip(header, fields))}
             if run_key(row) in seen:
                 continue  # the same run again
             if _lost(row):
@@ -94,8 +97,8 @@ class ResultsFile:
                 continue
             seen.add(run_key(row))
             rows.append(row)
-            good.append(line)
-        if len(good) != len(lines):
+            good.append(_line([row[c] for c in COLUMNS]) if upgraded else line)
+        if upgraded or len(good) != len(lines):
             write_atomic(self.path, "".join(good))
             kept = {row["task_id"] for row in rows}
             for row in dropped:  # its files said "failed" too
@@ -106,12 +109,10 @@ class ResultsFile:
         return rows
 
     def append(self, row: dict) -> None:
-        buffer = io.StringIO()
-        writer = csv.writer(buffer, lineterminator="\n")
+        text = _line(["" if row.get(c) is None else row.get(c) for c in COLUMNS])
         if not self.path.exists() or self.path.stat().st_size == 0:
-            writer.writerow(COLUMNS)
-        writer.writerow(["" if row.get(c) is None else row.get(c) for c in COLUMNS])
-        data = buffer.getvalue().encode("utf-8")
+            text = _line(COLUMNS) + text
+        data = text.encode("utf-8")
         try:
             fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, FILE_MODE)
             try:
@@ -123,6 +124,13 @@ class ResultsFile:
                 os.close(fd)
         except OSError as exc:
             raise OSError(exc.errno, exc.strerror, str(self.path)) from None
+
+
+def _line(cells: Sequence) -> str:
+    """One CSV line, as results.csv writes it."""
+    buffer = io.StringIO()
+    csv.writer(buffer, lineterminator="\n").writerow(cells)
+    return buffer.getvalue()
 
 
 _FIELD_TYPES = {f.name: str(f.type) for f in dataclasses.fields(RunSummary)}
@@ -224,20 +232,38 @@ class SweepLock:
 
 
 # ----------------------------------------------------------------------------- what a folder holds
+CONDITION_HASH = 2  # the condition hash covers the fields the content hash does (1: every field of to_dict)
+
+
 def condition_hash(scene: Scene) -> str:
-    """SHA-256 (16 hex digits) of the scene's fields except the two a sweep sets (the density ratio and the seed)."""
-    fields = scene.to_dict()
+    """SHA-256 (16 hex digits) of the fields the content hash covers, but the two a sweep sets (density ratio, seed).
+
+    So an option added to the scenes later, at its default, changes no folder's condition (as no run's hash).
+    """
+    fields = scene.hashed_fields()
     fields.pop("seed")
     fields["intruder"].pop("density_ratio")
     blob = json.dumps(fields, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
+def _same_runs(scene: Scene, rows: list[dict]) -> bool:
+    """Whether a recorded row is a run of ``scene``'s condition: its seed, ratio and varied values, rebuilt from
+    ``scene``, give the row's scene hash (how a folder whose sweep.json predates :data:`CONDITION_HASH` is told)."""
+    row = rows[0]
+    try:
+        over = {**json.loads(row["group"] or "{}"), "intruder.density_ratio": float(row["density_ratio"]),
+                "seed": int(row["seed"])}
+        return scene.with_overrides(over).content_hash == row["scene_hash"]
+    except (InputError, ValueError, TypeError, AttributeError):
+        return False
+
+
 def _manifest(scene: Scene, vary: Mapping[str, Sequence], measure_ratio: float | None) -> dict:
-    manifest = {"scene": scene.name, "condition_hash": condition_hash(scene), "overrides": scene.overrides,
-                "vary": sorted(vary), "note": "what this directory is a sweep of: the scene's fields except "
-                "intruder.density_ratio and seed (condition_hash), the overrides given, the varied fields; "
-                "measure_density_ratio: the ratio `sandbox measure` answers for here"}
+    manifest = {"scene": scene.name, "condition_hash": condition_hash(scene), "condition_hash_version": CONDITION_HASH,
+                "overrides": scene.overrides, "vary": sorted(vary), "note": "what this directory is a sweep of: "
+                "the scene's fields except intruder.density_ratio and seed (condition_hash), the overrides given, "
+                "the varied fields; measure_density_ratio: the ratio `sandbox measure` answers for here"}
     if measure_ratio is not None:
         manifest["measure_density_ratio"] = measure_ratio
     return manifest
@@ -263,8 +289,9 @@ def _check_manifest(out: Path, scene: Scene, vary: Mapping[str, Sequence], rows:
         except (OSError, ValueError) as exc:
             raise InputError(f"{path}: unreadable ({exc}); allowed: the sweep.json a sweep wrote, or a new "
                              "output directory", field="out", value=str(out), detail="unreadable sweep.json") from None
-    same = (recorded is not None and recorded.get("condition_hash") == mine["condition_hash"]
-            and sorted(recorded.get("vary", [])) == mine["vary"])
+    same = (recorded is not None and sorted(recorded.get("vary", [])) == mine["vary"]
+            and (recorded.get("condition_hash") == mine["condition_hash"]
+                 if recorded.get("condition_hash_version") == CONDITION_HASH else not rows or _same_runs(scene, rows)))
     if recorded is None and rows:  # a directory from before sweep.json: every row must be of this sweep
         hashes = {row["base_scene_hash"] for row in rows}
         groups = {tuple(sorted(json.loads(row["group"] or "{}"))) for row in rows}
