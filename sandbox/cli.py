@@ -221,7 +221,13 @@ def build_parser() -> argparse.ArgumentParser:
                                          "comparison.png; resumable")
     _add_scene_args(sweep)
     sweep.add_argument("--ratios", required=True, help="comma-separated density ratios, e.g. 0.2,0.5,2,3,5")
-    sweep.add_argument("--seeds", type=int, default=4, help="runs per point, seeds scene.seed, scene.seed+1, ...")
+    sweep.add_argument("--seeds", type=int, default=None,
+                       help="runs per point, seeds scene.seed, scene.seed+1, ... (default 4)")
+    sweep.add_argument("--precision", type=float, default=None,
+                       help="instead of --seeds: each ratio's seeds until its seed mean is within ±P (as `sandbox "
+                            "measure`), or still, or --max-seeds")
+    sweep.add_argument("--max-seeds", type=int, default=None, help="with --precision: at most this many seeds per "
+                                                                   "ratio (default 100)")
     sweep.add_argument("--vary", action="append", default=[], metavar="FIELD=V1,V2",
                        help="also sweep another field, crossed with the ratios (repeatable)")
     where = sweep.add_mutually_exclusive_group()
@@ -786,17 +792,33 @@ def cmd_sweep(args) -> int:
             raise InputError(f"--vary {key}={_shown(values)}: {key} is what {owned[key]} sets; allowed: give its "
                              f"values with {owned[key]} and vary other fields")
     flags = {"seeds": "--seeds", "workers": "--workers", "dask": "--dask", "out": "--out", "ratios": "--ratios",
+             "precision": "--precision", "max_seeds": "--max-seeds",
              **{f"vary[{key}]": f"--vary {key}" for key in vary}}
     given = {"intruder.density_ratio": "--ratios", "seed": "--seeds", **{key: f"--vary {key}" for key in vary}}
+    if args.precision is not None and args.seeds is not None:
+        raise InputError(f"--seeds {args.seeds}: not with --precision (each ratio runs seeds until its answer is "
+                         "known); allowed: --max-seeds M to bound them")
+    if args.max_seeds is not None and args.precision is None:
+        raise InputError(f"--max-seeds {args.max_seeds}: only with --precision (it bounds each ratio's seeds)")
+    status = 0
     with _in_cli_words(flags, given):
-        sweep(scene, ratios=[float(r) for r in ratios], seeds=args.seeds, vary=vary, workers=args.workers,
-              dask=args.dask, out=args.out, progress=not args.quiet, allow_long=args.allow_long)
+        try:
+            sweep(scene, ratios=[float(r) for r in ratios], seeds=args.seeds, vary=vary, workers=args.workers,
+                  dask=args.dask, out=args.out, progress=not args.quiet, allow_long=args.allow_long,
+                  precision=args.precision, max_seeds=args.max_seeds)
+        except NumericalError as exc:  # a ratio's seed tripped a guard (a sweep to a precision): the rest is written
+            print(f"sandbox: numerical trouble in {scene.name} at {exc}; that ratio's answer is over the seeds "
+                  "before it", file=sys.stderr)
+            status = EXIT_NUMERICAL
     fit = json.loads((args.out / "fit.json").read_text(encoding="utf-8"))
     runs = fit["sweep"]
     print(f"{runs['runs']} runs ({runs['ran_now']} now, {runs['wall_time_s']:.1f} s wall on {runs['executor']}) "
           f"-> {args.out}/results.csv, fit.json, comparison.png")
     for group in fit["groups"]:
         label = ", ".join(f"{k}={v}" for k, v in group["vary"].items()) or "all runs"
+        if "precision" in runs:
+            for m in group["per_ratio"]:
+                print(f"{label}: {human_ratio_answer(m, runs['precision'])}")
         if "slope_mm_s" in group:
             g = {k: float("nan") if v is None else v for k, v in group.items()}  # fit.json says null for NaN
             print(f"{label}: v = {g['slope_mm_s']:.3g}·ρi/ρm {g['intercept_mm_s']:+.3g} mm/s, "
@@ -808,7 +830,25 @@ def cmd_sweep(args) -> int:
     failed = sum(m["failed"] for g in fit["groups"] for m in g["per_ratio"])
     if failed:
         print(f"{failed} runs failed; their reasons are in results.csv (status, error)")
-    return 0
+    return status
+
+
+def human_ratio_answer(m: dict, precision: float) -> str:
+    """One ratio of a sweep to a precision: ``ρi/ρm = 5: +7.3 ± 0.7 mm/s (±9.6 %, 12 seeds): target reached``."""
+    from .studies.measure import format_interval
+
+    k = m["runs"]
+    head = f"ρi/ρm = {m['density_ratio']:g}: "
+    if m.get("mean_velocity_mm_s") is None:
+        return head + f"no answer ({m.get('error', 'no seeds')})"
+    if m["ci95_mm_s"] is None:
+        return head + f"{m['mean_velocity_mm_s']:+.3g} mm/s from {k} seed ({m.get('error', 'no interval')})"
+    rel = m["rel_ci95"]
+    share = f"±{100 * rel:.1f} %, " if rel is not None and m["direction"] != "still" else ""
+    rule = {"precision": f"±{100 * precision:g} % reached", "still": "indistinguishable from zero (still)",
+            "max_seeds": f"±{100 * precision:g} % NOT reached in --max-seeds", "seed_failed": f"stopped: {m.get('error')}"}
+    return (head + f"{format_interval(m['mean_velocity_mm_s'], m['ci95_mm_s'])} mm/s ({share}{k} seeds), "
+            f"{m['direction']}: {rule.get(m['stop_reason'], m['stop_reason'])}")
 
 
 COMMANDS = {"list": cmd_list, "fields": cmd_fields, "run": cmd_run, "model": cmd_model, "sweep": cmd_sweep,
