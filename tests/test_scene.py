@@ -6,6 +6,7 @@ import sys
 import pytest
 
 from sandbox.cli import main
+from sandbox.core.errors import InputError
 from sandbox.core.scene import Scene, load_scene, scene_from_dict, shipped_scenes
 
 from .conftest import write_scene
@@ -173,3 +174,14 @@ def test_contradictory_overrides_are_refused_exactly_as_in_a_file(tmp_path, caps
     assert main(["run", "smoke", "--set", "seed=1", "--set", "seed=2", "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert "seed is already set" in err and len(err.splitlines()) == 1
+
+
+def test_the_papers_start_puts_a_light_intruder_at_the_top_and_a_heavy_one_at_the_bottom():
+    light = load_scene("smoke", {"intruder.start_depth": "paper", "intruder.density_ratio": 0.2})
+    heavy = light.with_overrides({"intruder.density_ratio": 5.0})  # a sweep's override keeps "paper"
+    assert light.intruder.start_depth_fraction() == 0.2 and heavy.intruder.start_depth_fraction() == 0.85
+    # the physics, not its spelling: the same hash as the number it resolves to
+    assert light.content_hash == load_scene("smoke", {"intruder.start_depth": 0.2,
+                                                      "intruder.density_ratio": 0.2}).content_hash
+    with pytest.raises(InputError, match=r'intruder.start_depth = "top": allowed: .* or "paper"'):
+        load_scene("smoke", {"intruder.start_depth": "top"})

@@ -87,7 +87,7 @@ def intruder_start(scene: Scene) -> tuple[float, float]:
     r_max = max_bead_radius(scene)
     top = r_max + (rows - 1) * spacing + r_max
     radius = scene.intruder.radius_m
-    y = top - scene.intruder.start_depth * top
+    y = top - scene.intruder.start_depth_fraction() * top
     y = min(max(y, radius + r_max), max(top - radius, radius + r_max))
     return scene.box.width_m / 2, y
 

@@ -57,6 +57,7 @@ class Check:
     le: float | None = None
     choices: tuple[str, ...] | None = None
     optional: bool = False  # None (absent) allowed
+    words: tuple[str, ...] = ()  # strings a numeric field accepts as they are (start_depth's "paper")
 
     def allowed(self) -> str:
         if self.choices:
@@ -72,7 +73,8 @@ class Check:
             bounds.append(f"< {self.lt:g}")
         if self.le is not None:
             bounds.append(f"<= {self.le:g}")
-        return noun + (" " + " and ".join(bounds) if bounds else "")
+        words = "".join(f', or "{word}"' for word in self.words)
+        return noun + (" " + " and ".join(bounds) if bounds else "") + words
 
     def coerce(self, value: Any) -> Any:
         """Return the validated value or raise ``ValueError`` (message filled in by the caller)."""
@@ -91,6 +93,8 @@ class Check:
             if not low <= high:
                 raise ValueError
             return (low, high)
+        if isinstance(value, str) and value in self.words:
+            return value
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ValueError
         if self.kind == "int":
@@ -118,6 +122,9 @@ def param(default, check: Check, doc: str):
 
 
 POSITIVE = Check("float", gt=0)
+# intruder.start_depth = "paper": a light intruder starts with its top a centimetre under the surface of the shipped
+# 11.6 cm bed, a heavy one its radius off the floor (the paper's Fig. 1-2 start them at the top and at the bottom)
+PAPER_START_DEPTH = {"light": 0.2, "heavy": 0.85}
 NONNEGATIVE = Check("float", ge=0)
 FRACTION = Check("float", ge=0, le=1)
 COEFFICIENT = Check("float", ge=0, le=1)
@@ -143,14 +150,16 @@ class Box:
     front_back_static: bool = param(False, Check("bool"),
                                     "the walls also hold a body at rest against its apparent weight, up to the Coulomb "
                                     "limit (friction against the slide the step is about to start; false: kinetic only)")
-    front_back_load: str = param("contacts", Check("str", choices=("contacts", "vertical", "stress", "janssen",
-                                                                   "janssen_cap")),
-                                 "the walls' normal load on a body: contacts (its in-plane contact load Σ|f|, the mean "
-                                 "stress), vertical (Σ 2 f n_y², the vertical stress, which Janssen's walls press with), "
+    front_back_load: str = param("contacts", Check("str", choices=("contacts", "vertical", "stress")),
+                                 "what the walls press on a body with: contacts (its in-plane contact load Σ|f|, the "
+                                 "mean stress), vertical (Σ 2 f n_y², the vertical stress, as Janssen's walls) or "
                                  "stress (vertical, averaged over the 3 × 3 cells of two bead diameters around it: the "
-                                 "packing's local stress), janssen (contacts times Janssen's saturation "
-                                 "λ(1 − e^(−z/λ))/z at its depth z) or janssen_cap (contacts, at most a Janssen "
-                                 "column's load at that depth under the apparent gravity)")
+                                 "packing's local stress, not the force chain a bead happens to sit in)")
+    front_back_janssen: str = param("none", Check("str", choices=("none", "scaled", "cap")),
+                                    "how that load saturates with depth z below the surface: none, scaled (times "
+                                    "Janssen's λ(1 − e^(−z/λ))/z) or cap (at most a Janssen column's load at z under "
+                                    "the apparent gravity: the rigid contacts stop a landing bed within a step, where "
+                                    "the real, compliant one shares the deceleration with its walls)")
 
 
 @dataclass(frozen=True)
@@ -173,7 +182,17 @@ class Intruder:
     radius_m: float = param(0.0125, POSITIVE, "radius")
     density_ratio: float = param(5.0, Check("float", gt=0, le=1e4),
                                  "ρi/ρm: intruder density over the settled bed's bulk density")
-    start_depth: float = param(0.6, FRACTION, "depth of its centre below the surface, as a fraction of the bed height")
+    start_depth: float | str = param(0.6, Check("float", ge=0, le=1, words=("paper",)),
+                                     "depth of its centre below the surface, as a fraction of the bed height; \"paper\": "
+                                     "where the paper's intruders start, a light one (ρi/ρm < 1) just under the surface "
+                                     f"({PAPER_START_DEPTH['light']:g}), any other at the bottom "
+                                     f"({PAPER_START_DEPTH['heavy']:g})")
+
+    def start_depth_fraction(self) -> float:
+        """:attr:`start_depth` as a number (``"paper"`` resolved by the density ratio)."""
+        if self.start_depth == "paper":
+            return PAPER_START_DEPTH["light" if self.density_ratio < 1 else "heavy"]
+        return float(self.start_depth)
     friction: float = param(0.5, NONNEGATIVE, "Coulomb friction")
     elasticity: float = param(0.5, COEFFICIENT, "restitution")
 
@@ -381,12 +400,15 @@ class Scene:
         """What :attr:`content_hash` covers: :meth:`to_dict` without the options that change nothing at their
         defaults (so results made before those options existed keep their hashes, and their folders resume)."""
         fields = self.to_dict()
+        # the physics, not its spelling: "paper" hashes as the depth it resolves to
+        fields["intruder"]["start_depth"] = self.intruder.start_depth_fraction()
         box = fields["box"]
         if not box["front_back_friction"]:  # off, the cell's thickness changes nothing: hashes of
             for key in ("front_back_friction", "cell_thickness_m"):  # results made before these fields stay valid
                 del box[key]
         # the wall model's options, at their defaults (or with the walls off), leave earlier results' hashes valid
-        for key, default in (("front_back_static", False), ("front_back_load", "contacts")):
+        for key, default in (("front_back_static", False), ("front_back_load", "contacts"),
+                             ("front_back_janssen", "none")):
             if box[key] == default or "front_back_friction" not in box:
                 del box[key]
         return fields

@@ -218,12 +218,13 @@ class WallFriction(ForceModel):
 
     def __init__(self, ids: np.ndarray, *, mu_k: float, cell_thickness_m: float, rows: np.ndarray,
                  radii: np.ndarray, masses: np.ndarray, intruder_row: int, space: pymunk.Space | None = None,
-                 static: bool = False, load: str = "contacts", width_m: float = 0.0, layer_depth_m: float = 0.0,
+                 static: bool = False, load: str = "contacts", janssen: str = "none", width_m: float = 0.0,
+                 layer_depth_m: float = 0.0,
                  bead_density_kg_m3: float = 0.0, height_m: float = 0.0):
         """``ids``: the body id of every ``pymunk.batch`` row (the world's layout); ``rows``, ``radii``,
         ``masses``: the beads' and the intruder's rows and sizes (intruder last); ``space``: the one
-        :meth:`apply_step` reads the contacts of; ``static``, ``load``: ``box.front_back_static`` and
-        ``box.front_back_load``; ``width_m``: the box's inner width (for the bed's surface, ``load="janssen"``)."""
+        :meth:`apply_step` reads the contacts of; ``static``, ``load``, ``janssen``: ``box.front_back_static``,
+        ``box.front_back_load`` and ``box.front_back_janssen``; ``width_m``: the box's inner width (for the bed's surface, ``load="janssen"``)."""
         self.space = space
         self.static = bool(static)
         self.vertical = load in ("vertical", "stress")
@@ -248,7 +249,7 @@ class WallFriction(ForceModel):
         self.intruder_row = intruder_row
         self.load = np.zeros(batch_rows, dtype=np.int64)
         self.smoothed_load = np.zeros(batch_rows, dtype=np.int64)
-        self.load_mode = {"janssen": LOAD_JANSSEN_SCALED, "janssen_cap": LOAD_JANSSEN_CAPPED}.get(load, LOAD_CONTACTS)
+        self.load_mode = {"scaled": LOAD_JANSSEN_SCALED, "cap": LOAD_JANSSEN_CAPPED}.get(janssen, LOAD_CONTACTS)
         # a Janssen column's contact load on a body of diameter d per unit apparent gravity at saturation: the mean
         # stress ρ_b g λ over the body's share of it, π d σ/φ (φ cancels: ρ_b = φ ρ_s), times the layer's depth
         self.janssen_load = np.zeros(batch_rows)

@@ -278,7 +278,8 @@ class World:
         masses = np.array([body.mass for body in self.beads] + [self.intruder.mass])
         return WallFriction(self.batch_ids, mu_k=box.front_back_friction, cell_thickness_m=box.cell_thickness_m,
                             rows=rows, radii=radii, masses=masses, intruder_row=self.intruder_row, space=self.space,
-                            static=box.front_back_static, load=box.front_back_load, width_m=box.width_m,
+                            static=box.front_back_static, load=box.front_back_load,
+                            janssen=box.front_back_janssen, width_m=box.width_m,
                             layer_depth_m=box.depth_m, bead_density_kg_m3=self.scene.beads.density_kg_m3,
                             height_m=box.height_m)
 
