@@ -161,3 +161,14 @@ def test_workers_are_capped_at_four_per_core_and_estimates_divide_by_the_cores(t
         with pytest.raises(budget.BudgetError, match=rf"on {cores()} workers \(the limit is a day\)"):
             sb.sweep(scene, ratios=[0.5], seeds=100, workers=workers, out=tmp_path / "never")
     assert not (tmp_path / "never").exists()
+
+
+def test_map_local_keeps_the_order_and_says_why_a_task_gave_nothing():
+    from sandbox.core.errors import ExecutorError
+    from sandbox.studies.tasks import map_local
+
+    assert [seconds for _, seconds in map_local(_nap, [0.3, 0.0, 0.1], workers=2)] == [0.3, 0.0, 0.1]
+    with pytest.raises(RuntimeError, match="_boom: ValueError: bad"):
+        map_local(_boom, ["bad"], workers=1)
+    with pytest.raises(ExecutorError, match="its worker died"):
+        map_local(os._exit, [3], workers=1)

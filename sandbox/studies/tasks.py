@@ -554,3 +554,20 @@ def run_all(runner, jobs: Iterable[tuple[Any, Callable, Any]]) -> Iterator[tuple
             yield from runner.wait()
     finally:
         runner.cancel()
+
+
+def map_local(fn: Callable, args: Iterable, workers: int | None = None) -> list:
+    """``[fn(arg) for arg in args]`` on local workers that die with this process, results in the order of ``args``.
+
+    For the benchmarks' batches (what ``ProcessPoolExecutor.map`` did, without its orphans): a task whose
+    worker died raises :class:`ExecutorError`, one whose ``fn`` raised a :class:`RuntimeError` with its line.
+    """
+    items = list(args)
+    results: dict[int, Any] = {}
+    with open_runner(workers) as runner:
+        for index, ok, value in run_all(runner, ((i, fn, arg) for i, arg in enumerate(items))):
+            if not ok:
+                error = ExecutorError if value.startswith("its worker died") else RuntimeError
+                raise error(f"{getattr(fn, '__name__', fn)}: {value}")
+            results[index] = value
+    return [results[i] for i in range(len(items))]

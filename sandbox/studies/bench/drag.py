@@ -21,12 +21,12 @@ sizes, and ``held``.
 from __future__ import annotations
 
 import math
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
 from ...core.outputs import write_csv
+from ..tasks import map_local
 
 NAME = "drag"
 PAPER_NU0 = 840.0
@@ -156,8 +156,7 @@ def run(quick: bool, out: Path) -> dict:
                         "duration_s": duration + 1.0}
                 payloads.append({"config": config, "scene": scene, "overrides": over,
                                  "pull": pull, "duration_s": duration, "skip_s": skip})
-    with ProcessPoolExecutor(max_workers=1 if quick else 2) as pool:
-        rows = list(pool.map(probe, payloads))
+    rows = map_local(probe, payloads, 1 if quick else 2)  # workers that die with the bench
     first = load_scene(payloads[0]["scene"], payloads[0]["overrides"])
     table = summarise(rows, first.shaking.gamma, first.shaking.frequency_hz)
     name = NAME + ("-quick" if quick else "")

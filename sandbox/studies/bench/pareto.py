@@ -17,7 +17,6 @@ import dataclasses
 import itertools
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -112,13 +111,13 @@ def _velocity_runs(scene_name: str, overrides: dict, seeds: list[int], workers: 
     import tomllib
 
     from ...core.scene import resolve_scene_path
-    from ..sweep import run_task
+    from ..plan import run_task
+    from ..tasks import map_local
 
     raw = tomllib.loads(resolve_scene_path(scene_name).read_text(encoding="utf-8"))
     payloads = [{"task_id": f"{scene_name}-{seed}", "scene_name": scene_name, "scene_source": scene_name,
                  "scene_raw": raw, "overrides": {**overrides, "seed": seed}} for seed in seeds]
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        return [r["row"] for r in pool.map(run_task, payloads)]
+    return [r["row"] for r in map_local(run_task, payloads, workers)]  # workers that die with the bench
 
 
 def run(quick: bool, out: Path, configuration_name: str = "shipped") -> dict:
