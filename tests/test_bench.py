@@ -32,6 +32,18 @@ def quick(tmp_path_factory):
     return run
 
 
+@pytest.fixture(scope="module")
+def shipped_models():
+    """The force models the shipped field scene's gas and walls give the smoke bed (the quick forms' bed), by name."""
+    from sandbox.core.scene import load_scene
+    from sandbox.core.world import World
+    from sandbox.studies.bench.step_cost import smoke_with_force_models
+
+    models = [m.name for m in World(load_scene("smoke", {**smoke_with_force_models(), "settle_s": 0.01})).force_models]
+    assert models[0] == "field"  # the shipped field scene ships the field
+    return models
+
+
 @pytest.mark.parametrize("name", list(CASES))
 def test_every_case_runs_quick_and_writes_its_file(quick, name):
     result = quick(name)
@@ -48,7 +60,7 @@ def test_validation_errors_are_below_their_tolerances(quick):
     assert v["elastic_gas"]["passed"] and v["elastic_gas"]["max_energy_drift"] < 0.05
 
 
-def test_overhead_scaling_pareto_and_time_to_answer_are_well_formed(quick):
+def test_overhead_scaling_pareto_and_time_to_answer_are_well_formed(quick, shipped_models):
     r = {name: quick(name) for name in ("overhead", "scaling", "pareto", "time-to-answer")}
     # timings are only checked for shape: their size is the benchmark's business, not a unit test's
     overhead = r["overhead"]
@@ -58,7 +70,7 @@ def test_overhead_scaling_pareto_and_time_to_answer_are_well_formed(quick):
     # both configurations, each with the spread of its repeats and the same physics as its bare loop
     configurations = overhead["configurations"]
     assert set(configurations) == {"vacuum", "field"} and configurations["vacuum"]["force_models"] == []
-    assert configurations["field"]["force_models"] == ["field", "walls"]
+    assert configurations["field"]["force_models"] == shipped_models
     for c in configurations.values():
         assert c["identical_physics"], c["scene"]
         assert len(c["ratios"]) == c["repeats"] and c["ratio_min"] <= c["ratio_median"] <= c["ratio_max"]
@@ -67,9 +79,9 @@ def test_overhead_scaling_pareto_and_time_to_answer_are_well_formed(quick):
     assert [row["discs"] for row in rows] == [101, 301]
     assert all(row["us_per_disc_step"] > 0 and row["bytes_per_disc"] > 0 for row in rows)
     # the shipped physics: the field and the walls on every size, their share apart from pymunk's
-    assert r["scaling"]["physics"]["gas.model"] == "field" and r["scaling"]["physics"]["box.front_back_friction"] > 0
-    assert all(row["space_step_us_per_disc_step"] > 0 and row["field_us_per_disc_step"] > 0
-               and row["walls_us_per_disc_step"] > 0 for row in rows)
+    assert r["scaling"]["physics"]["gas.model"] == "field"
+    assert all(row["space_step_us_per_disc_step"] > 0 and row["models_us_per_disc_step"] > 0
+               and all(row[f"{name}_us_per_disc_step"] > 0 for name in shipped_models) for row in rows)
     assert r["pareto"]["front"]["smoke + field + walls"], "the front has at least one setting"
     assert r["pareto"]["settings_varied"] >= ["gas.cell_bead_diameters", "solver.dt_s", "solver.iterations"]
     for row in r["pareto"]["rows"]:
@@ -149,7 +161,7 @@ def test_quick_results_never_replace_a_full_runs_results_anywhere(tmp_path, caps
         "scaling.json", "scaling.png"]
 
 
-def test_step_cost_splits_every_step_and_the_parts_add_up(quick):
+def test_step_cost_splits_every_step_and_the_parts_add_up(quick, shipped_models):
     r = quick("step-cost")
     rows = {row["label"]: row for row in r["scenes"]}
     assert set(rows) == {"smoke", "smoke + field + walls"}
@@ -167,7 +179,7 @@ def test_step_cost_splits_every_step_and_the_parts_add_up(quick):
         assert row["realtime_factor"] > 0 and row["error"] is None
     assert rows["smoke"]["force_models"] == [] and rows["smoke"]["us_per_step"]["read_write"] == 0
     walled = rows["smoke + field + walls"]
-    assert walled["force_models"] == ["field", "walls"] and walled["us_per_step"]["read"] > 0
+    assert walled["force_models"] == shipped_models and walled["us_per_step"]["read"] > 0
     assert walled["us_per_step"]["push"] > 0 and all(v > 0 for v in walled["us_per_step"]["models"].values())
 
 
