@@ -90,8 +90,8 @@ def test_the_watchdog_is_gone_after_the_block_and_in_a_forked_child():
     assert not [t for t in __import__("threading").enumerate() if t.name == "sandbox-watchdog"]
 
 
-@pytest.mark.parametrize("ratio, masses", [("1e-40", "7.4e-40"), ("1e-31", "7.4e-31"), ("0.001", "0.0074"),
-                                           ("200", "1.5e+03")])
+@pytest.mark.parametrize("ratio, masses", [("1e-40", "7.4e-40"), ("1e-31", "7.4e-31"), ("1e-6", "7.4e-06"),
+                                           ("0.001", "0.0074")])
 def test_what_the_engine_cannot_represent_is_refused_at_load(capsys, ratio, masses):
     from sandbox.cli import main
 
@@ -99,7 +99,7 @@ def test_what_the_engine_cannot_represent_is_refused_at_load(capsys, ratio, mass
     line = capsys.readouterr().err.strip()
     assert "\n" not in line and f"intruder.density_ratio = {float(ratio)!r}" in line
     assert f"{masses} bead masses" in line and "stress map validates 0.01-1000" in line
-    assert "0.00129 to 143" in line and "packing 0.82" in line
+    assert "allowed: at least 0.00129 for this intruder" in line and "packing 0.82" in line
 
 
 def test_the_refusal_reaches_sweeps_and_the_api_and_the_validated_edges_pass(tmp_path, capsys):
@@ -108,9 +108,10 @@ def test_the_refusal_reaches_sweeps_and_the_api_and_the_validated_edges_pass(tmp
 
     assert main(["sweep", "smoke", "--ratios", "1e-300", "--out", str(tmp_path / "s"), "--quiet"]) == 2
     assert "(--ratios)" in capsys.readouterr().err and not (tmp_path / "s").exists()
-    with pytest.raises(sb.InputError, match="bead masses"):
-        sb.load_scene("reverse_buoyancy_heavy", {"intruder.density_ratio": 60})
+    with pytest.raises(sb.InputError, match="at least 0.000466 .* 0.0061 bead masses"):
+        sb.load_scene("reverse_buoyancy_heavy", {"intruder.density_ratio": 0.0003})
     sb.load_scene("reverse_buoyancy_heavy", {"intruder.density_ratio": 0.001})  # 0.02 bead masses
+    sb.load_scene("smoke", {"intruder.density_ratio": 1e4})  # 7e4 bead masses: heavy ones the engine represents
     for value in AXES["mass_ratio"]:  # the stress map's own cells, 0.01 to 1000 bead masses
         sb.load_scene("smoke", cell_overrides("mass_ratio", value, 0.0005))
 

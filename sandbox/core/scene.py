@@ -784,13 +784,17 @@ def _check_relations(scene: Scene, source: str, over: set[str]) -> None:
     if 2 * scene.tracker.margin_m >= bed - 2 * intr.radius_m and scene.tracker.margin_m > 0:
         raise fail("tracker.margin_m", scene.tracker.margin_m,
                    f"less than half the room the intruder has in the bed ({(bed - 2 * intr.radius_m) / 2:.3g} m)")
-    low, high = density_ratio_range(scene)
-    if not low <= intr.density_ratio <= high:  # far outside, the engine's step never returns (no signal ends it)
+    # Lighter than the stress map validates, contacts break, and far lighter (1e-31 bead masses) the engine's step
+    # never returns: refused. Heavier ones the engine represents (the gas field's tests run 7e4 bead masses stably):
+    # they run, outside the validated range (guards.mass_hint names the density ratio when a guard trips)
+    low = density_ratio_range(scene)[0]
+    if intr.density_ratio < low:
         raise fail("intruder.density_ratio", intr.density_ratio,
-                   f"{low:.3g} to {high:.3g} for this intruder and these beads (it would weigh "
+                   f"at least {low:.3g} for this intruder and these beads (it would weigh "
                    f"{predicted_mass_ratio(scene):.2g} bead masses; the stress map validates "
-                   f"{MASS_RATIO_VALIDATED[0]:g}-{MASS_RATIO_VALIDATED[1]:g}; predicted at the bed's random close "
-                   f"packing {RANDOM_CLOSE_PACKING_2D:g}, as the settled density is known only after settling)")
+                   f"{MASS_RATIO_VALIDATED[0]:g}-{MASS_RATIO_VALIDATED[1]:g}, and far lighter ones hang the engine; "
+                   f"predicted at the bed's random close packing {RANDOM_CLOSE_PACKING_2D:g}, as the settled density "
+                   "is known only after settling)")
 
 
 def field_docs() -> list[tuple[str, str, str]]:
