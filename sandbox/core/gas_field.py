@@ -492,7 +492,7 @@ class GasField(ForceModel):
         eps0 = spec.porosity
         k_scale = self.k0 * (1 - eps0) ** 2 / eps0**3  # k(ε) = k_scale ε³/(1 − ε)²
         self.params = np.array([self.h, width_m, depth_m, bead_density_kg_m3, packing_fraction, eps0, k_scale,
-                                1e-4 * self.k0, spec.viscosity_pa_s, spec.pressure_pa, dt_s,
+                                1e-4 * self.k0, spec.viscosity_pa_s, spec.pressure_pa, dt_s * spec.update_interval,
                                 1.0 if spec.compressible else 0.0, *INTRUDER_SHAPES[spec.intruder_shape]])
         self.p = np.zeros((self.ny, self.nx))
         self.bead_rows = np.ascontiguousarray(bead_rows, dtype=np.int64)
@@ -513,6 +513,7 @@ class GasField(ForceModel):
         self.max_abs_pressure_pa = 0.0
         self.updates = 0
         self.intruder_mass = 0.0
+        self.update_interval = spec.update_interval
 
     @property
     def grid_height_m(self) -> float:
@@ -533,8 +534,15 @@ class GasField(ForceModel):
             self.max_abs_pressure_pa = peak if math.isfinite(peak) else float("inf")
 
     def apply_step(self, step: StepState) -> None:
-        """The pipeline's forces stage: update p and write the gas force of every row into ``step.force``."""
-        self._update(step.bodies, step.box_y, step.box_vy, self.intruder_mass, step.force)
+        """The pipeline's forces stage: update p and write the gas force of every row into ``step.force``; with
+        ``gas.update_interval`` k > 1, the solve (over k steps) runs on every k-th physics step and the steps between
+        get its forces again (the field's own time scale is many steps: equilibration ~7 ms against 0.5 ms)."""
+        if self.update_interval == 1:
+            self._update(step.bodies, step.box_y, step.box_vy, self.intruder_mass, step.force)
+            return
+        if step.step % self.update_interval == 0 or not self.updates:
+            self._update(step.bodies, step.box_y, step.box_vy, self.intruder_mass, self.force)
+        step.force[:] = self.force
 
     def intruder_changed(self, mass_kg: float, density_ratio: float) -> None:
         self.intruder_mass = mass_kg

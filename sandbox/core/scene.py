@@ -296,6 +296,10 @@ class Gas:
     intruder_shape: str = param("disc", Check("str", choices=("disc", "sphere")),
                                 "field: the gas force on the impermeable intruder, 2 V(−∇p) and the Darcy drag V μ U/k "
                                 "of a disc (2D), or 1.5 V(−∇p) and V μ U/(2k) of a sphere (3D)")
+    update_interval: int = param(1, Check("int", ge=1, le=100),
+                                 "field: solve the pressure every this many physics steps (with that step), the last "
+                                 "solve's forces applied in between; the paper's bed equilibrates its pressure in "
+                                 "~7 ms, 14 steps of 0.5 ms (1: every step)")
 
 
 @dataclass(frozen=True)
@@ -411,6 +415,8 @@ class Scene:
                              ("front_back_janssen", "none")):
             if box[key] == default or "front_back_friction" not in box:
                 del box[key]
+        if fields["gas"]["update_interval"] == 1:  # every step, as before the field had the option
+            del fields["gas"]["update_interval"]
         return fields
 
     def drive(self) -> _drive.Drive:
