@@ -317,15 +317,26 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_EXECUTOR
     except KeyboardInterrupt:
         print("sandbox: interrupted", file=sys.stderr)
-        return 130
+        return _ended_by_signal(130, own_process=argv is None)
     except _Terminated:
         print("sandbox: terminated", file=sys.stderr)
-        return 143  # 128 + SIGTERM
+        return _ended_by_signal(143, own_process=argv is None)  # 128 + SIGTERM
     finally:
         watchdog.close()
         sys.stdout, sys.stderr = real_stdout, real_stderr
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+def _ended_by_signal(code: int, own_process: bool) -> int:
+    """``code``; in the command's own process, exit with it now (its clean-ups have run): a repeated Ctrl-C would
+    otherwise land in the interpreter's exit, which restores the default handlers, and end it as -SIGINT."""
+    if not own_process:
+        return code
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)
 
 
 def _hold_closed_standard_fds() -> None:

@@ -41,12 +41,12 @@ def test_repeated_ctrl_c_during_a_gif_render_is_one_line_and_leaves_nothing(tmp_
         time.sleep(0.03)
     out, err = process.communicate(timeout=30)
     assert "Traceback" not in err and "Exception ignored" not in err, err
-    # 130 from the command, or -2: a repeat that landed in the interpreter's own exit (which restores SIG_DFL)
-    if "frames 64x64" in out:  # it had finished: the GIF is whole and alone (a late signal only sets the code)
+    if "frames 64x64" in out:  # it had finished: the GIF is whole and alone; a signal landing after the command
+        # ended only sets the code (-2: in the interpreter's own exit, which restores the default handler)
         assert process.returncode in (0, 130, -signal.SIGINT) and not err
         assert sorted(p.name for p in tmp_path.iterdir()) == ["v.gif"]
         return
-    assert process.returncode in (130, -signal.SIGINT) and err.strip() == "sandbox: interrupted", err
+    assert process.returncode == 130 and err.strip() == "sandbox: interrupted", err
     assert list(tmp_path.iterdir()) == []
 
 

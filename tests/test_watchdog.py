@@ -69,8 +69,7 @@ def test_a_signal_during_a_normal_run_takes_the_usual_path(tmp_path):
         process.send_signal(signal.SIGINT)
         time.sleep(0.05)
     _, err = process.communicate(timeout=10)
-    # 130 from the command, or -2: a repeat that landed in the interpreter's own exit (which restores SIG_DFL)
-    assert process.returncode in (130, -signal.SIGINT) and err.strip() == "sandbox: interrupted"
+    assert process.returncode == 130 and err.strip() == "sandbox: interrupted"
 
 
 def test_the_watchdog_is_gone_after_the_block_and_in_a_forked_child():
