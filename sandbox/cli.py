@@ -532,10 +532,25 @@ def human_summary(s: dict) -> str:
         if s["direction"] != "still" and s["transit_velocity_mm_s"] is not None:
             measured += (f"; the intruder {verb}: {s['transit_velocity_mm_s']:+.1f} mm/s from first to last "
                          f"strobe (start deeper or shake more gently for a fitted velocity)")
+    elif (s["direction"] != "still" and s["transit_velocity_mm_s"] is not None
+          and (s["velocity_mm_s"] * {"rise": 1, "sink": -1}[s["direction"]] <= 0
+               or s["velocity_ci95_mm_s"] > abs(s["velocity_mm_s"]))):
+        # it reached the surface or floor, but its in-bed fit is too noisy to carry that verdict (a bed that flies
+        # high in vacuum is seen at alternating heights): never print a direction against the velocity shown
+        measured = (f"{s['scene']} (seed {s['seed']}): the intruder {verb}: {s['transit_velocity_mm_s']:+.1f} mm/s "
+                    f"from first to last strobe (stopped: {s['stop_reason']}); its in-bed fit, "
+                    f"{s['velocity_mm_s']:+.2f} ± {s['velocity_ci95_mm_s']:.2f} mm/s over {s['samples_used']} "
+                    f"strobe samples, is too noisy to give a velocity")
     else:
         measured = (f"{s['scene']} (seed {s['seed']}): the intruder {verb}: v = {s['velocity_mm_s']:+.2f} "
                     f"± {s['velocity_ci95_mm_s']:.2f} mm/s (95 % CI, {s['samples_used']} strobe samples; "
                     f"stopped: {s['stop_reason']})")
+        if s["velocity_bottom_mm_s"] is not None and s["velocity_top_mm_s"] is not None:
+            measured += (f"\nits speed through the bed (bottom / middle / top third of its transit): "
+                         f"{s['velocity_bottom_mm_s']:+.1f} / "
+                         + (f"{s['velocity_middle_mm_s']:+.1f}" if s["velocity_middle_mm_s"] is not None else "—")
+                         + f" / {s['velocity_top_mm_s']:+.1f} mm/s; one straight line fits it with "
+                         f"R² = {s['transit_line_r2']:.2f} (constant speed: 1)")
         if s["direction"] == "still" and abs(s["velocity_mm_s"]) > s["velocity_ci95_mm_s"]:
             measured += ("; Γ <= 1: the bed never lifts, so nothing migrates" if s["gamma"] <= 1 else
                          "; it moved less than a bead radius over the run: settling, not migration")

@@ -5,6 +5,7 @@ import subprocess
 import sys
 import time
 
+import sandbox as sb
 from sandbox import __version__
 from sandbox.cli import main
 
@@ -41,3 +42,21 @@ def test_view_with_a_driver_that_draws_nowhere_needs_frames():
     done = subprocess.run([sys.executable, "-m", "sandbox", "view", "smoke", "--frames", "2", "--size", "320x240"],
                           capture_output=True, text=True, timeout=60, env=env)
     assert done.returncode == 0, done.stderr
+
+
+def test_the_text_summary_never_states_a_direction_against_the_velocity_it_shows():
+    # a flying vacuum bed seen at alternating heights: the intruder reached the surface, its in-bed fit is noise
+    import json
+
+    from sandbox.cli import human_summary
+
+    summary = json.loads(sb.run(sb.load_scene("smoke", {"duration_s": 0.5})).to_json())
+    summary.update(direction="rise", stop_reason="reached_surface", velocity_mm_s=-26.69, velocity_ci95_mm_s=513.7,
+                   samples_used=6, transit_velocity_mm_s=11.0)
+    first = human_summary(summary).splitlines()[0]
+    assert "RISES: +11.0 mm/s from first to last strobe" in first and "too noisy" in first
+    assert "RISES: v = -26.69" not in first
+    summary.update(velocity_mm_s=12.0, velocity_ci95_mm_s=2.0, velocity_bottom_mm_s=11.0, velocity_middle_mm_s=12.0,
+                   velocity_top_mm_s=13.0, transit_line_r2=0.99)
+    text = human_summary(summary)
+    assert "RISES: v = +12.00 ± 2.00 mm/s" in text and "+11.0 / +12.0 / +13.0 mm/s" in text and "R² = 0.99" in text
