@@ -179,9 +179,9 @@ def test_contradictory_overrides_are_refused_exactly_as_in_a_file(tmp_path, caps
 def test_the_papers_start_puts_a_light_intruder_at_the_top_and_a_heavy_one_at_the_bottom():
     light = load_scene("smoke", {"intruder.start_depth": "paper", "intruder.density_ratio": 0.2})
     heavy = light.with_overrides({"intruder.density_ratio": 5.0})  # a sweep's override keeps "paper"
-    assert light.intruder.start_depth_fraction() == 0.2 and heavy.intruder.start_depth_fraction() == 0.85
+    assert light.intruder.start_depth_fraction() == 0.3 and heavy.intruder.start_depth_fraction() == 0.85
     # the physics, not its spelling: the same hash as the number it resolves to
-    assert light.content_hash == load_scene("smoke", {"intruder.start_depth": 0.2,
+    assert light.content_hash == load_scene("smoke", {"intruder.start_depth": 0.3,
                                                       "intruder.density_ratio": 0.2}).content_hash
     with pytest.raises(InputError, match=r'intruder.start_depth = "top": allowed: .* or "paper"'):
         load_scene("smoke", {"intruder.start_depth": "top"})

@@ -122,9 +122,11 @@ def param(default, check: Check, doc: str):
 
 
 POSITIVE = Check("float", gt=0)
-# intruder.start_depth = "paper": a light intruder starts with its top a centimetre under the surface of the shipped
-# 11.6 cm bed, a heavy one its radius off the floor (the paper's Fig. 1-2 start them at the top and at the bottom)
-PAPER_START_DEPTH = {"light": 0.2, "heavy": 0.85}
+# intruder.start_depth = "paper": the paper's Fig. 1-2 start a light intruder at the top and a heavy one at the
+# bottom. In the shipped 11.6 cm bed a heavy one starts its radius off the floor; a light one with its top 2 cm
+# under the surface, below the loose layer the bed throws up each cycle (started with its top 1 cm under, at 0.2,
+# it floated up with that layer in one of four seeds: docs/results/profile/)
+PAPER_START_DEPTH = {"light": 0.3, "heavy": 0.85}
 NONNEGATIVE = Check("float", ge=0)
 FRACTION = Check("float", ge=0, le=1)
 COEFFICIENT = Check("float", ge=0, le=1)

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-LIGHT, HEAVY = "reverse_buoyancy_light", "reverse_buoyancy_heavy_field"
+LIGHT, HEAVY = "reverse_buoyancy_light", "reverse_buoyancy_heavy"
 
 
 def parse_cases(text: str) -> list[tuple[float, float]]:

@@ -37,7 +37,7 @@ def configurations(quick: bool) -> dict[str, tuple[str, dict]]:
     """name → (scene, overrides): the gas models compared."""
     if quick:
         return {"field 330 um": ("smoke", {"gas.model": "field", "gas.grain_diameter_m": 330e-6})}
-    base = "reverse_buoyancy_heavy"
+    base = "reverse_buoyancy_piston"  # the 2D bed the gas models are compared on (no walls unless a row adds them)
     field = {"gas.model": "field", "gas.permeability_m2": None}  # None: Carman–Kozeny from the grain
     return {
         "piston (darcy, k 4e-12)": (base, {"gas.model": "darcy", "gas.permeability_m2": 4e-12}),

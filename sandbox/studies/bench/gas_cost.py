@@ -59,16 +59,23 @@ def models(quick: bool) -> dict[str, dict]:
               "field": field}
     if not quick:
         chosen["field, 1.5 bead-diameter cells"] = {**field, "gas.cell_bead_diameters": 1.5}
-        # the shipped field scenes' configuration, and the piston on the same bed (the walls cost both)
-        walls = {"box.front_back_friction": 0.5}
+        # the shipped scenes' walls and gas as scenes/reverse_buoyancy_heavy.toml has them, and the piston on the
+        # same walled bed (the walls cost both)
+        from ...core.scene import load_scene
+
+        shipped = load_scene("reverse_buoyancy_heavy")
+        walls = {f"box.{key}": getattr(shipped.box, key) for key in
+                 ("front_back_friction", "cell_thickness_m", "front_back_static", "front_back_load",
+                  "front_back_janssen")}
         chosen["darcy (piston) + front/back walls"] = {"gas.model": "darcy", **walls}
-        chosen[SHIPPED] = {**field, "gas.grain_diameter_m": 230e-6, "gas.intruder_shape": "sphere", **walls}
+        chosen[SHIPPED] = {**field, "gas.grain_diameter_m": shipped.gas.grain_diameter_m,
+                           "gas.intruder_shape": shipped.gas.intruder_shape, **walls}
     return chosen
 
 
 def run(quick: bool, out: Path) -> dict:
     """What the gas costs: wall time per simulated second of the shipped heavy scene for each gas model, one core."""
-    scene = "smoke" if quick else "reverse_buoyancy_heavy"
+    scene = "smoke" if quick else "reverse_buoyancy_piston"  # the pure 2D bed; each row sets its gas (and walls)
     seconds, repeats = (0.3, 1) if quick else (4.0, 3)
     core = sorted(os.sched_getaffinity(0))[-1]
     rows = {}

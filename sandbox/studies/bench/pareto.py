@@ -26,7 +26,7 @@ from ...core.outputs import write_csv
 NAME = "pareto"
 ABLATIONS = {"piston": "The pareto case's ablation: the piston (uniform gas, no walls) over dt x iterations x slop x "
                        "broadphase, the shipped physics before the field."}
-PISTON_SCENE = "reverse_buoyancy_heavy"  # the shipped scene with the uniform piston gas and no walls
+PISTON_SCENE = "reverse_buoyancy_piston"  # the ablation scene: the uniform piston gas, no walls
 
 # The scene field of the field's update interval (physics steps between field updates), once the scene has
 # one: set it here (e.g. "gas.update_interval"); None looks for a [gas] field whose name says "interval".

@@ -1,8 +1,8 @@
 """Wall time to a ±10 % velocity through `sandbox measure`: 1 worker vs every core vs Dask, and two peers.
 
-``time-to-answer`` measures the shipped heavy scene (``reverse_buoyancy_heavy_field`` as ``scenes/*.toml``
-ship it: the resolved gas and the front/back walls); ``time-to-answer-piston`` is the ablation, the shipped
-piston scene (``reverse_buoyancy_heavy``) the figures were measured on before the field shipped.
+``time-to-answer`` measures the shipped heavy scene (``reverse_buoyancy_heavy`` as ``scenes/*.toml`` ship
+it: the resolved gas and the front/back walls, the intruder from the bottom); ``time-to-answer-piston`` is the
+ablation, the piston scene (``reverse_buoyancy_piston``) the figures were measured on before the field shipped.
 
 The scene's seeds run through :func:`sandbox.measure` (seeds in parallel, pooled in seed order,
 stopping as soon as the 95 % interval of the seed mean is within ±10 %) on one worker, on one worker
@@ -27,10 +27,10 @@ import os
 from pathlib import Path
 
 NAME = "time-to-answer"
-ABLATIONS = {"piston": "The time-to-answer case's ablation: the shipped piston scene (reverse_buoyancy_heavy: uniform "
+ABLATIONS = {"piston": "The time-to-answer case's ablation: the piston scene (reverse_buoyancy_piston: uniform "
                        "gas, no walls), the shipped physics before the field."}
-SHIPPED_SCENE = "reverse_buoyancy_heavy_field"
-PISTON_SCENE = "reverse_buoyancy_heavy"
+SHIPPED_SCENE = "reverse_buoyancy_heavy"
+PISTON_SCENE = "reverse_buoyancy_piston"  # the ablation scene: the uniform piston gas, no walls
 
 
 def measured_scene(quick: bool, configuration: str) -> tuple[str, dict, int]:
