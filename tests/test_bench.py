@@ -200,3 +200,10 @@ def test_an_in_engine_model_is_measured_on_copies_of_the_bed():
     share = in_engine_share_us(world, Pins(), 200)
     assert share is not None and math.isfinite(share)
     assert list(world.space.constraints) == [joint] and world.step_count == 0  # the world itself is untouched
+
+
+def test_the_field_interval_case_measures_a_force_error_that_grows_with_the_interval(quick):
+    rows = {row["interval"]: row for row in quick("field-interval")["rows"]}
+    assert set(rows) == {1, 2, 4, 8} and all(row["field_us_per_step"] > 0 for row in rows.values())
+    beads = [rows[k]["beads_force_rel_rms_error"] for k in (2, 4, 8)]
+    assert 0 < beads[0] < beads[1] < beads[2]  # solving less often strays further, and k = 1 is the reference

@@ -22,6 +22,8 @@ gas-cost (gas_cost)   wall time per simulated second for each gas model, one cor
 step-cost             µs per physics step of every shipped scene, split: pymunk's
 (step_cost)           ``space.step``, each force model, the batch reads and writes, the
                       drive, the guard, the strobe; ``own_over_pymunk``; realtime factor
+field-interval        the gas field solved every k-th step: its cost and its force error
+(field_interval)      against solving every step, along the same trajectory
 ====================  ===================================================================
 
 Each case module has ``NAME``, ``run(quick, out) -> dict`` and ``headline(result) -> str``.
@@ -31,12 +33,12 @@ from __future__ import annotations
 
 from types import ModuleType
 
-from . import drag, gas_cost, overhead, pareto, render, scaling, step_cost, time_to_answer, validation
+from . import drag, field_interval, gas_cost, overhead, pareto, render, scaling, step_cost, time_to_answer, validation
 from .runner import DEFAULT_OUT, QUICK_OUT, default_out, machine, median_time, run_cases, with_ablations
 
 # each case module, and right after it its ablations (``pareto-piston``: the case in a second configuration)
 CASES: dict[str, ModuleType] = with_ablations((validation, overhead, scaling, pareto, time_to_answer, render, drag,
-                                               gas_cost, step_cost))
+                                               gas_cost, step_cost, field_interval))
 
 
 def describe(name: str) -> str:
