@@ -939,7 +939,16 @@ def human_measurement(m: dict, out: Path | None = None) -> str:
             f"{m['seeds_recorded']} read back, {m['seeds_cancelled']} cancelled at the stop")
     if out is not None:
         cost += f" -> {out}/results.csv, measure.json"
-    return "\n".join([f"{answer}; {rule}", per_seed, model, cost])
+    lines = [f"{answer}; {rule}", per_seed]
+    profile = m.get("profile") or {}
+    bands = [profile.get(band, {}) for band in ("bottom", "middle", "top")]
+    if all(band.get("velocity_mm_s") is not None for band in bands):
+        lines.append("its speed through the bed, pooled per third of each transit (bottom / middle / top): "
+                     + " / ".join(format_interval(b["velocity_mm_s"], b["ci95_mm_s"]) if b["ci95_mm_s"] is not None
+                                  else f"{b['velocity_mm_s']:+.3g}" for b in bands)
+                     + f" mm/s; one straight line's R² {profile['line_r2_mean']:.2f} on average, "
+                       f"{profile['line_r2_min']:.2f} at least (constant speed: 1)")
+    return "\n".join([*lines, model, cost])
 
 
 COMMANDS["measure"] = cmd_measure

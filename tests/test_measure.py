@@ -217,3 +217,17 @@ def test_seeds_cancelled_at_the_stop_end_quietly():
                           timeout=120)
     assert done.returncode == 0, done.stderr
     assert "Traceback" not in done.stderr and "reached" in done.stdout
+
+
+def test_the_measurement_pools_the_depth_profile_per_band():
+    from sandbox.core.summary import RunSummary
+    from sandbox.studies.measure import pooled_profile
+
+    seeds = [RunSummary.from_dict(dict(velocity_bottom_mm_s=b, velocity_middle_mm_s=m, velocity_top_mm_s=t,
+                                       transit_line_r2=r2))
+             for b, m, t, r2 in [(8.0, 20.0, 60.0, 0.80), (10.0, 22.0, 80.0, 0.90), (None, 21.0, 70.0, 0.85)]]
+    profile = pooled_profile(seeds)
+    assert profile["bottom"]["velocity_mm_s"] == 9.0 and profile["bottom"]["seeds"] == 2
+    assert profile["top"]["velocity_mm_s"] == 70.0 and profile["top"]["ci95_mm_s"] > 0
+    assert profile["top_over_bottom"] == 70.0 / 9.0
+    assert profile["line_r2_min"] == 0.80 and abs(profile["line_r2_mean"] - 0.85) < 1e-12

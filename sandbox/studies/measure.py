@@ -86,6 +86,24 @@ def pooled(values: list[float]) -> tuple[float | None, float | None]:
     return mean, float(stats.t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
 
 
+def pooled_profile(summaries) -> dict:
+    """The seeds' depth profile pooled per band (see :attr:`Measurement.profile`) from their run summaries."""
+    def value(summary, name):  # a RunSummary, or a benchmark peer's summary dict (which may lack the profile)
+        return summary.get(name) if isinstance(summary, dict) else getattr(summary, name)
+
+    profile: dict[str, Any] = {}
+    for band in ("bottom", "middle", "top"):
+        values = [v for v in (value(s, f"velocity_{band}_mm_s") for s in summaries) if v is not None]
+        mean, half = pooled(values)
+        profile[band] = {"velocity_mm_s": mean, "ci95_mm_s": half, "seeds": len(values)}
+    bottom, top = profile["bottom"]["velocity_mm_s"], profile["top"]["velocity_mm_s"]
+    profile["top_over_bottom"] = top / bottom if top is not None and bottom else None
+    r2 = [v for v in (value(s, "transit_line_r2") for s in summaries) if v is not None]
+    profile["line_r2_mean"] = math.fsum(r2) / len(r2) if r2 else None
+    profile["line_r2_min"] = min(r2) if r2 else None
+    return profile
+
+
 def relative(mean: float | None, half: float | None) -> float | None:
     """Half-width over |mean| (inf for a zero mean), None without an interval."""
     if mean is None or half is None:
@@ -340,6 +358,9 @@ class Measurement:
     model_F_mm_s: float
     model_nu0_per_s: float
     history: list[dict]  # after each seed in order: seeds, velocity_mm_s, ci95_mm_s, rel_ci95, wall_time_s
+    # the pooled seeds' depth profile: per band (bottom, middle, top third of each transit) the seed mean, its
+    # 95 % half-width and how many seeds had that band; top_over_bottom of the means; one line's R², mean and least
+    profile: dict = field(default_factory=dict)
     error: str | None = None  # the seed that ended the measurement, and why
     runs: tuple = field(default=(), compare=False, repr=False)
 
@@ -503,5 +524,6 @@ def _measurement(scene: Scene, prediction, precision: float, max_seeds: int, sti
         seeds_cancelled=pool["cancelled"], unpooled_seeds=pool["unpooled_seeds"],
         model_velocity_mm_s=prediction.velocity_mm_s, model_integrated_velocity_mm_s=prediction.integrated_velocity_mm_s,
         model_F_mm_s=prediction.F_mm_s, model_nu0_per_s=scene.model.nu0_per_s, history=pool["history"],
+        profile=pooled_profile([r.summary for r in pool["used"] if r.summary is not None]),
         error=None if failure is None else f"seed {failure.seed}: {failure.error}",
         runs=tuple(r.summary for r in pool["used"]))
