@@ -129,7 +129,8 @@ def _against_varied_field(ax, rows: list[dict], groups: list[dict], field: str) 
 
 
 def _trajectory_panel(ax, rows: list[dict], trajectories_dir: Path | None) -> None:
-    """The lightest and the heaviest intruder's height against time (first seed), like the paper's Fig. 2."""
+    """The lightest and the heaviest intruder's height against time (first seed), like the paper's Fig. 2, each with
+    its fitted line and its speed by thirds of the transit (bottom / middle / top, mm/s) and one line's R²."""
     ok = [r for r in rows if r["status"] == "ok"]
     picks = []
     if ok and trajectories_dir is not None:
@@ -153,8 +154,12 @@ def _trajectory_panel(ax, rows: list[dict], trajectories_dir: Path | None) -> No
         if v is not None and inside.any():
             t_in, y_in = t[inside], 1e3 * y[inside]
             intercept = y_in.mean() - v * t_in.mean()
+            bands = [_float(row.get(f"velocity_{band}_mm_s")) for band in ("bottom", "middle", "top")]
+            r2 = _float(row.get("transit_line_r2"))
+            profile = ("" if None in bands or r2 is None else
+                       f"; by thirds {bands[0]:+.0f} / {bands[1]:+.0f} / {bands[2]:+.0f}, R² {r2:.2f}")
             ax.plot(t_in, intercept + v * t_in, "--", color=line.get_color(), lw=1.5,
-                    label=f"fit {v:+.2f} mm/s")
+                    label=f"fit {v:+.2f} mm/s{profile}")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("intruder height above the floor (mm)")
     ax.set_title("Representative trajectories (strobe samples)")
