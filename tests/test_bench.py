@@ -83,7 +83,7 @@ def test_overhead_scaling_pareto_and_time_to_answer_are_well_formed(quick, shipp
     assert all(row["space_step_us_per_disc_step"] > 0 and row["models_us_per_disc_step"] > 0
                and all(row[f"{name}_us_per_disc_step"] > 0 for name in shipped_models) for row in rows)
     assert r["pareto"]["front"]["smoke + field + walls"], "the front has at least one setting"
-    assert r["pareto"]["settings_varied"] >= ["gas.cell_bead_diameters", "solver.dt_s", "solver.iterations"]
+    assert {"gas.cell_bead_diameters", "solver.dt_s", "solver.iterations"} <= set(r["pareto"]["settings_varied"])
     for row in r["pareto"]["rows"]:
         assert row["wall_s_per_sim_s"] > 0 and set(row) >= {"bias_mm_s", "spread_se_mm_s", "error_mm_s",
                                                             "cell_bead_diameters"}

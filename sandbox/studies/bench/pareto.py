@@ -28,20 +28,14 @@ ABLATIONS = {"piston": "The pareto case's ablation: the piston (uniform gas, no 
                        "broadphase, the shipped physics before the field."}
 PISTON_SCENE = "reverse_buoyancy_piston"  # the ablation scene: the uniform piston gas, no walls
 
-# The scene field of the field's update interval (physics steps between field updates), once the scene has
-# one: set it here (e.g. "gas.update_interval"); None looks for a [gas] field whose name says "interval".
-UPDATE_INTERVAL_FIELD: str | None = None
+# The scene field of the field's update interval (physics steps between field solves) and the values varied
+UPDATE_INTERVAL_FIELD = "gas.update_interval"
 UPDATE_INTERVALS = (1, 2, 4)
 
 
-def update_interval_field() -> str | None:
-    """The dotted scene field of the field's update interval, or None while the scene has none."""
-    if UPDATE_INTERVAL_FIELD is not None:
-        return UPDATE_INTERVAL_FIELD
-    from ...core.scene import Gas
-
-    names = [f.name for f in dataclasses.fields(Gas) if "interval" in f.name]
-    return f"gas.{names[0]}" if len(names) == 1 else None
+def update_interval_field() -> str:
+    """The dotted scene field of the field's update interval."""
+    return UPDATE_INTERVAL_FIELD
 
 
 @dataclasses.dataclass(frozen=True)
