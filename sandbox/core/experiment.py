@@ -143,7 +143,7 @@ class Experiment:
         return hashlib.sha256(rows.tobytes()).hexdigest()
 
     def summary(self) -> dict:
-        """The run's results as a dict: ``self.result().to_dict()`` (see README, "What the output means")."""
+        """The run's results as a dict: ``self.result().to_dict()`` (see docs/manual.md, "What the output means")."""
         return self.result().to_dict()
 
     def trajectory(self) -> Trajectory:

@@ -187,9 +187,6 @@ class UniformGas(ForceModel):
         step.gravity += bed_acceleration
         step.force[self.intruder_row, 1] += self.factor * bed_acceleration
 
-    def summary(self) -> dict:
-        return {}
-
 
 def intruder_correction_force(bulk_density_kg_m3: float, intruder_density_kg_m3: float, volume_m3: float,
                               bed_acceleration: float) -> float:

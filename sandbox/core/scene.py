@@ -153,7 +153,7 @@ class Box:
                                     "the walls also hold a body at rest against its apparent weight, up to the Coulomb "
                                     "limit (friction against the slide the step is about to start; false: kinetic only)")
     front_back_load: str = param("contacts", Check("str", choices=("contacts", "vertical", "stress")),
-                                 "what the walls press on a body with: contacts (its in-plane contact load Σ|f|, the "
+                                 "what the walls press on a body with: contacts (its in-plane contact load Σ‖f‖, the "
                                  "mean stress), vertical (Σ 2 f n_y², the vertical stress, as Janssen's walls) or "
                                  "stress (vertical, averaged over the 3 × 3 cells of two bead diameters around it: the "
                                  "packing's local stress, not the force chain a bead happens to sit in)")
@@ -249,7 +249,7 @@ class Tracker:
                              "stop once the intruder has been at the surface or floor for this many cycles")
     min_samples: int = param(6, Check("int", ge=3), "fewest in-window samples for a velocity")
     stop_rel_ci95: float = param(0.0, NONNEGATIVE,
-                                 "stop once the 95 % CI is below this fraction of |v| (0: never stop on precision)")
+                                 "stop once the 95 % CI is below this fraction of the fitted speed (0: never stop on precision)")
 
 
 @dataclass(frozen=True)

@@ -3,7 +3,7 @@
 ``sandbox run --json`` prints ``RunSummary.to_dict()``, ``--out`` writes it as ``summary.json``,
 :func:`sandbox.run` returns it and :func:`sandbox.sweep` returns a list of them; a sweep's
 ``results.csv`` keeps the columns named in :data:`RESULTS_COLUMNS`, a subset of these fields.
-The README's output table is :func:`summary_field_docs` (a test keeps them equal).
+docs/manual.md's output table is :func:`summary_field_docs` (a test keeps them equal).
 
 Velocities are in mm/s (names ending ``_mm_s``), lengths in m, times in s. A field the run could
 not measure is ``None`` (``velocity_mm_s`` with too few in-bed samples; nearly everything for a
@@ -32,9 +32,9 @@ def _doc(text: str, **kwargs):
 class Trajectory:
     """The strobe samples of one run, one array entry per drive cycle, heights in the container frame (m).
 
-    ``in_window`` marks the samples the velocity fit uses (the intruder's first transit: at least
-    ``tracker.margin_m`` from floor and surface, up to the first sample that is not once
-    ``tracker.min_samples`` are in). :meth:`rows` gives the ``trajectory.csv`` rows in :attr:`COLUMNS` order.
+    ``in_window`` marks the samples the velocity fit uses (the intruder's transit: the first run of at least
+    ``tracker.min_samples`` consecutive samples ``tracker.margin_m`` from floor and surface that leaves the bed by
+    the other side than it entered, or the run still going; see :mod:`sandbox.core.tracker`). :meth:`rows` gives the ``trajectory.csv`` rows in :attr:`COLUMNS` order.
     """
 
     cycle: np.ndarray
@@ -95,10 +95,11 @@ class RunSummary:
     waveform: str = _doc("`sine` or `tap`")
     frame: str = _doc("`container` or `lab` (see How the simulation is set up)")
     velocity_mm_s: float | None = _doc(
-        "least-squares slope of the intruder's height against time over its first transit: the strobe samples taken "
-        "while it is inside the bed (≥ `tracker.margin_m` from floor and surface), up to the first that is not once "
-        "`tracker.min_samples` are in (so bobbing under the surface after arriving does not count); `null` when fewer "
-        "than `tracker.min_samples`")
+        "least-squares slope of the intruder's height against time over its transit: the first run of at least "
+        "`tracker.min_samples` consecutive strobe samples inside the bed (≥ `tracker.margin_m` from floor and "
+        "surface) that leaves it by the other side than it entered (a run begun mid-bed, either way; a run still "
+        "going at the end, so far), so neither waiting at the start nor bobbing under the surface after arriving "
+        "counts; `null` when fewer than `tracker.min_samples`")
     velocity_se_mm_s: float | None = _doc(
         "its standard error; it propagates the autocovariance of the per-cycle increments (the intruder does a "
         "random walk on top of its drift, which plain least-squares errors understate many times)")
@@ -112,7 +113,7 @@ class RunSummary:
         "(last − first strobe height) / time between them: the whole run's mean, a rough figure for runs too short "
         "for a fit (a heavy intruder at Γ = 10 crosses the bed in half a second)")
     velocity_bottom_mm_s: float | None = _doc(
-        "the first transit's local velocity in the bottom third of the heights it covered (least squares over its "
+        "the transit's local velocity in the bottom third of the heights it covered (least squares over its "
         "samples there; `null` with fewer than 3): with `velocity_middle_mm_s` and `velocity_top_mm_s`, its depth "
         "profile")
     velocity_middle_mm_s: float | None = _doc("the same in the middle third")
@@ -120,9 +121,9 @@ class RunSummary:
     velocity_top_over_bottom: float | None = _doc(
         "`velocity_top_mm_s` / `velocity_bottom_mm_s`: 1 for the paper's constant speed, > 1 faster near the "
         "surface (either way the intruder goes)")
-    transit_line_r2: float | None = _doc("R² of one straight line through the first transit's samples (the fit of "
+    transit_line_r2: float | None = _doc("R² of one straight line through the transit's samples (the fit of "
                                          "`velocity_mm_s`): 1 for constant speed")
-    samples_used: int = _doc("strobe samples of the first transit inside the bed (those the fit uses)")
+    samples_used: int = _doc("strobe samples of the transit inside the bed (those the fit uses)")
     samples: int = _doc("strobe samples in all (one per drive cycle)")
     model_velocity_mm_s: float = _doc("the paper's closed form F(ρi/ρm − 1) at the scene's Γ and `model.nu0_per_s`")
     model_integrated_velocity_mm_s: float = _doc(
@@ -161,7 +162,7 @@ class RunSummary:
                                 default=None)
     gas_cell_m: float | None = _doc("`field`: the grid's cell size", default=None)
     gas_permeability_m2: float | None = _doc("`field`: the bed's permeability at the settled packing", default=None)
-    gas_max_pressure_pa: float | None = _doc("`field`: the largest |p| above ambient seen in the run", default=None)
+    gas_max_pressure_pa: float | None = _doc("`field`: the largest deviation of p from ambient (either sign) seen in the run", default=None)
     gas_max_pressure_over_ambient: float | None = _doc("`field`: that over the ambient pressure (the linearised "
                                                        "equation holds while it is ≪ 1; the solve uses the full "
                                                        "pressure form)", default=None)
@@ -208,5 +209,5 @@ if _unknown:  # a real check, not an assert: it must hold under python -O too
 
 
 def summary_field_docs() -> list[tuple[str, str]]:
-    """(field, meaning) for every summary field, in order: the README's output table."""
+    """(field, meaning) for every summary field, in order: docs/manual.md's output table."""
     return [(f.name, f.metadata["doc"]) for f in dataclasses.fields(RunSummary) if f.metadata.get("summary", True)]

@@ -243,14 +243,14 @@ class IntruderTracker:
         return np.asarray(self.times)[mask], height[mask]
 
     def estimate(self) -> VelocityEstimate | None:
-        """The velocity from the first transit's in-bed samples, or None with fewer than ``min_samples`` of them."""
+        """The velocity from the transit's in-bed samples, or None with fewer than ``min_samples`` of them."""
         t, y = self.window_samples()
         if t.size < self.settings.min_samples:
             return None
         return fit_velocity(t, y)
 
     def profile(self) -> VelocityProfile:
-        """The first transit's depth profile (:func:`velocity_profile` of its in-bed samples)."""
+        """The transit's depth profile (:func:`velocity_profile` of its in-bed samples)."""
         return velocity_profile(*self.window_samples())
 
     def transit_velocity(self) -> float | None:

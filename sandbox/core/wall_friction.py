@@ -14,9 +14,13 @@ where N is the sum of the magnitudes of its in-plane contact forces in the previ
 in a packing whose in-plane stress is σ carries contact forces summing to about σ·π·d/φ (per unit
 depth), while the walls of a slab of thickness D over its share of the area, π d²/(4φ), take
 2 μ_w K (σ/D) of it; the ratio is μ_w K d/(2D). In a column at rest this gives Janssen's screening
-length λ = D/(2 μ_w K): 6.75 cm for the paper's cell at μ_w K = 0.2. The bound keeps the friction
-kinetic and stops it reversing a body's slide within one step (there is no static friction: a body
-at rest relative to the box feels none). A body with no contacts (a bed in flight) feels none either.
+length λ = D/(2 μ_w K): 6.75 cm for the paper's cell at μ_w K = 0.2. The bound stops the friction
+reversing a body's slide within one step. Kinetic walls (the default) leave a body at rest relative
+to the box alone; static ones (``box.front_back_static``) oppose the slide the step is about to start,
+so they hold it against its apparent weight up to the Coulomb limit. N can also be the contacts'
+vertical share, smoothed into the local stress, and scaled or capped by Janssen's law with depth
+(``box.front_back_load``, ``box.front_back_janssen``: :func:`add_wall_forces`). A body with no
+contacts (a bed in flight) feels none.
 
 ``box.front_back_friction`` is the product μ_w K (0, the default, is a pure 2D bed and costs nothing).
 Cost: one arbiter read through ``pymunk.batch`` and one compiled call per physics step, ~50–100 µs
@@ -209,8 +213,9 @@ def add_wall_friction(bodies, impulses, keys, rows, bits, coefficient, mass, sta
 
 
 class WallFriction(ForceModel):
-    """The front/back wall friction of one world: :meth:`add` puts it into a force array per step (the step
-    pipeline's force model: after the gas, from the bodies' state and the last step's contacts)."""
+    """The front/back wall friction of one world: the step pipeline's force model (:meth:`apply_step`, after the
+    gas, from the bodies' state and the last step's contacts). :meth:`add` and :meth:`push_own` run it by hand,
+    outside a pipeline (``tests/test_wall_friction.py``)."""
 
     name = "walls"
     reads_bodies = True
@@ -224,7 +229,10 @@ class WallFriction(ForceModel):
         """``ids``: the body id of every ``pymunk.batch`` row (the world's layout); ``rows``, ``radii``,
         ``masses``: the beads' and the intruder's rows and sizes (intruder last); ``space``: the one
         :meth:`apply_step` reads the contacts of; ``static``, ``load``, ``janssen``: ``box.front_back_static``,
-        ``box.front_back_load`` and ``box.front_back_janssen``; ``width_m``: the box's inner width (for the bed's surface, ``load="janssen"``)."""
+        ``box.front_back_load`` and ``box.front_back_janssen``; ``width_m``, ``height_m``: the box's inner width and
+        height (the bed's surface when ``janssen`` is not ``"none"``, the stress grid of ``load="stress"``);
+        ``layer_depth_m``, ``bead_density_kg_m3``: the disc layer's thickness and the beads' density (the Janssen
+        column's load of ``janssen="cap"``)."""
         self.space = space
         self.static = bool(static)
         self.vertical = load in ("vertical", "stress")
@@ -255,7 +263,7 @@ class WallFriction(ForceModel):
         self.janssen_load = np.zeros(batch_rows)
         self.janssen_load[rows] = (math.pi * 2.0 * np.asarray(radii) * layer_depth_m * bead_density_kg_m3
                                    * self.screening_length_m)
-        self.force = np.zeros((batch_rows, 2))  # for gas models that set no forces of their own
+        self.force = np.zeros((batch_rows, 2))  # what push_own sets: for use outside a pipeline
         self._buffer = pymunk.batch.Buffer()
         self._buffer.set_float_buf(self.force.reshape(-1))
         self._contacts = pymunk.batch.Buffer()
@@ -292,5 +300,5 @@ class WallFriction(ForceModel):
         self.mass[self.intruder_row] = mass_kg
 
     def push_own(self, space: pymunk.Space) -> None:
-        """Set :attr:`force` on the space's bodies (when no gas field sets the forces)."""
+        """Set :attr:`force` on the space's bodies (outside a pipeline, which pushes its own shared array)."""
         pymunk.batch.set_space_bodies(space, pymunk.batch.BodyFields.FORCE, self._buffer)

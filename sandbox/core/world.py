@@ -35,7 +35,7 @@ from .drive import STANDARD_GRAVITY
 from .gas import NoGas, UniformGas, make_gas
 from .geometry import intruder_start, lattice_pitch, lattice_sites
 from .pipeline import StepPipeline
-from .probes import BedProbes, column_median
+from .probes import BedProbes
 from .scene import Scene
 
 _CONTACT_FIELDS = pymunk.batch.ArbiterFields.DISTANCE_1 | pymunk.batch.ArbiterFields.DISTANCE_2
@@ -217,8 +217,7 @@ class World:
             self.space.step(self.physics_dt)
         positions, velocities = self.bead_state()
         self.settle_max_speed_m_s = float(np.sqrt((velocities**2).sum(axis=1)).max()) if len(velocities) else 0.0
-        self.bed_height_m = column_median(positions[:, 0], positions[:, 1] + self.bead_radii, self.scene.box.width_m,
-                                          self.scene.beads.radius_m, lowest=False)
+        self.bed_height_m = self.probes.surface_height(positions)
         bead_area = float(np.sum(math.pi * self.bead_radii**2))
         intruder_area = math.pi * self.scene.intruder.radius_m**2
         bed_area = self.scene.box.width_m * self.bed_height_m - intruder_area

@@ -2,8 +2,8 @@
 
 ``pareto`` (the shipped physics): the intruder velocity of the shipped field scene (``reverse_buoyancy_light``
 as ``scenes/*.toml`` ship it: the resolved gas and the front/back walls) over dt x iterations x the field's
-cell (``gas.cell_bead_diameters``) x the field's update interval (when the scene has a field for it:
-:data:`UPDATE_INTERVAL_FIELD`). ``pareto-piston`` (the ablation, the figures measured before the field
+cell (``gas.cell_bead_diameters``) x the field's update interval (:data:`UPDATE_INTERVAL_FIELD`).
+``pareto-piston`` (the ablation, the figures measured before the field
 shipped): the shipped piston scene and the field scene with the piston's gas and no walls, over dt x
 iterations x contact slop x broadphase.
 
@@ -31,11 +31,6 @@ PISTON_SCENE = "reverse_buoyancy_piston"  # the ablation scene: the uniform pist
 # The scene field of the field's update interval (physics steps between field solves) and the values varied
 UPDATE_INTERVAL_FIELD = "gas.update_interval"
 UPDATE_INTERVALS = (1, 2, 4)
-
-
-def update_interval_field() -> str:
-    """The dotted scene field of the field's update interval."""
-    return UPDATE_INTERVAL_FIELD
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,7 +77,6 @@ def configuration(quick: bool, name: str) -> Configuration:
                              {"duration_s": 1.0} if quick else {"duration_s": 10.0, "intruder.start_depth": 0.5})
     # the shipped physics: dt x iterations x field cell (x update interval); each run as its scene ships it
     # otherwise (its own start depth: the light intruder starts high, with room to sink)
-    interval = update_interval_field()
     if quick:
         beds = [("smoke + field + walls", "smoke", smoke_with_force_models())]
         axes = {"solver.dt_s": (1 / 2000,), "solver.iterations": (5,), "gas.cell_bead_diameters": (2.0, 3.0)}
@@ -93,9 +87,8 @@ def configuration(quick: bool, name: str) -> Configuration:
         axes = {"solver.dt_s": (1 / 1500, 1 / 2000, 1 / 4000), "solver.iterations": (3, 5, 10),
                 "gas.cell_bead_diameters": (1.5, 2.0, 3.0)}
         reference = {"solver.dt_s": 1 / 8000, "solver.iterations": 30}
-    if interval is not None:
-        axes[interval] = UPDATE_INTERVALS[:2] if quick else UPDATE_INTERVALS
-        reference[interval] = 1
+    axes[UPDATE_INTERVAL_FIELD] = UPDATE_INTERVALS[:2] if quick else UPDATE_INTERVALS
+    reference[UPDATE_INTERVAL_FIELD] = 1
     settings = [dict(zip(axes, values)) for values in itertools.product(*axes.values())]
     # the reference keeps each bed's shipped cell: the cell is the field's coarse-graining, part of the model
     return Configuration(beds, settings, reference, "cell_bead_diameters", {"duration_s": 1.0 if quick else 10.0})
@@ -146,14 +139,10 @@ def run(quick: bool, out: Path, configuration_name: str = "shipped") -> dict:
     front = _pareto_front(rows)
     write_csv(out / f"{stem}.csv", list(rows[0]), [[r[k] for k in rows[0]] for r in rows])
     _plot_pareto(rows, front, config.marker, out / f"{stem}.png")
-    interval = update_interval_field()
     return {"configuration": configuration_name, "references": references, "rows": rows, "front": front,
             "seeds": seeds, "settings_varied": sorted({k for s in config.settings for k in s}),
-            "update_interval_field": interval if configuration_name == "shipped" else None,
-            "note": "error = √(bias² + se²): bias of the seed-mean against the reference, se its standard error"
-                    + ("" if configuration_name != "shipped" or interval else
-                       "; the field's update interval is not varied: the scene has no field for it yet "
-                       "(pareto.UPDATE_INTERVAL_FIELD)")}
+            "update_interval_field": UPDATE_INTERVAL_FIELD if configuration_name == "shipped" else None,
+            "note": "error = √(bias² + se²): bias of the seed-mean against the reference, se its standard error"}
 
 
 def _pareto_front(rows: list[dict]) -> dict:
