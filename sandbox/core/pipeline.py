@@ -34,6 +34,7 @@ from pymunk._chipmunk_cffi import lib as _lib
 
 BODY_FIELDS = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
 STAGES = ("drive", "read", "forces", "push", "engine", "guard")
+TIMING_SAMPLE_MASK = 63  # without timing on, one physics step in 64 is timed (a few clock readings: ~0.01 %)
 
 
 class StepState:
@@ -102,11 +103,17 @@ class StepPipeline:
         self._read_buffer = pymunk.batch.Buffer()
         self._force_buffer = pymunk.batch.Buffer()
         self._force_buffer.set_float_buf(self.state.force.reshape(-1))
-        # per-stage wall time (s) and steps timed, when :attr:`timing` is on (``sandbox bench step-cost``)
+        # per-stage wall time (s) and steps timed: every step when :attr:`timing` is on (``sandbox bench
+        # step-cost``), else one step in TIMING_SAMPLE (what a run's summary reports as each model's share)
         self.timing = False
         self.stage_seconds = dict.fromkeys(STAGES, 0.0)
         self.model_seconds: dict[str, float] = {}
         self.timed_steps = 0
+
+    def shares(self) -> dict[str, float]:
+        """Each force model's share of the timed steps' wall time (a fraction; empty before a step is timed)."""
+        total = sum(self.stage_seconds.values())
+        return {name: seconds / total for name, seconds in self.model_seconds.items()} if total > 0 else {}
 
     def set_models(self, models) -> None:
         self.models = tuple(models)
@@ -123,8 +130,9 @@ class StepPipeline:
 
     def run(self, first: int, count: int) -> int:
         """Physics steps ``first`` … ``first + count − 1``; returns how many were taken (fewer when the guard or a
-        model stopped them). With :attr:`timing` on, each stage's wall time is added to :attr:`stage_seconds`
-        (the branches cost nanoseconds; the physics is the same bit for bit)."""
+        model stopped them). Each stage's wall time is added to :attr:`stage_seconds` on every step with
+        :attr:`timing` on, else on one step in 64 (the branches cost nanoseconds; the physics is the same bit for
+        bit)."""
         space, dt, state, models = self.space, self.dt, self.state, self.models
         step = space.step
         lab = self.frame == "lab"
@@ -143,13 +151,15 @@ class StepPipeline:
         position = _lib.cpBodyGetPosition
         x0, x1, y0, y1 = self.inside
         gravity = self.gravity
-        timing = self.timing
+        timing_every_step = self.timing
         clock = time.perf_counter
         seconds, per_model = self.stage_seconds, self.model_seconds
         y_now = box_velocity = y_next = 0.0
         if lab:
             y_next = displacement(first * dt)
         for n in range(first, first + count):
+            # the sampled steps skip step 0: the kernels' first calls load or compile them
+            timing = timing_every_step or (n > 0 and not n & TIMING_SAMPLE_MASK)
             if timing:
                 t0 = clock()
             # drive

@@ -166,6 +166,12 @@ class RunSummary:
     gas_max_pressure_over_ambient: float | None = _doc("`field`: that over the ambient pressure (the linearised "
                                                        "equation holds while it is ≪ 1; the solve uses the full "
                                                        "pressure form)", default=None)
+    force_models: list | None = _doc(
+        "the force models each physics step ran, in order (`gas` or `field`, then `walls`; empty: vacuum without "
+        "walls, which runs none)", default=None)
+    force_model_shares: dict | None = _doc(
+        "each one's share of a physics step's wall time, from one step in 64 timed (the rest: pymunk's `space.step`, "
+        "the drive, the batch reads and writes, the guard)", default=None)
     error: str | None = _doc("only when the run did not finish: what broke, when, and which setting to change",
                              default=None)
     diagnostics: dict | None = _doc("only after a tripped guard: which guard, when, the offending values",
