@@ -22,7 +22,7 @@ python3 $L docs/results/profile/nowalls --set box.front_back_friction=0
 # the paper's inset (radius) and its tapping remark, in the shipped physics
 sandbox sweep reverse_buoyancy_heavy --ratios 5 --vary intruder.radius_m=0.01,0.0125,0.015 --seeds 6 \
     --out docs/results/profile/radius --quiet
-sandbox run tapping_light
+sandbox sweep tapping_light --ratios 0.2 --seeds 2 --out docs/results/profile/tapping --quiet
 # the 7-ratio study from the paper's starts (start_depth = "paper" in the shipped scenes)
 sandbox sweep reverse_buoyancy_light --ratios 0.2,0.35,0.5,0.8,2,3,5 --seeds 4 --out docs/results/profile/study --quiet
 # the bed against depth (probe.py), a neutral intruder mid-bed in the light scene's bed
