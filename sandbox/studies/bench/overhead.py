@@ -38,7 +38,10 @@ def configurations(quick: bool) -> dict[str, tuple[str, dict]]:
 
     if quick:
         return {"vacuum": ("smoke", {}), "field": ("smoke", smoke_with_force_models())}
-    return {"vacuum": ("reverse_buoyancy_heavy_vacuum", {}), "field": (FIELD_SCENE, {})}
+    # "bare bed": the vacuum scene without its walls, no force model at all: the step loop's own work against a bare
+    # space.step loop, as issue 21 measured it before the shipped vacuum scenes had walls
+    return {"vacuum": ("reverse_buoyancy_heavy_vacuum", {}), "field": (FIELD_SCENE, {}),
+            "bare bed": ("reverse_buoyancy_heavy_vacuum", {"box.front_back_friction": 0.0})}
 
 
 def bare_loop(world, steps: int) -> float:
