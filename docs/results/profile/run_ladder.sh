@@ -17,6 +17,8 @@ python3 $L docs/results/profile/stress_static_cap --set box.front_back_static=tr
 # rung 4: a half-depth bed (350 discs), kinetic walls
 python3 $L docs/results/profile/shallow --set box.front_back_static=false --set box.front_back_load=contacts \
     --set beads.count=350 --set box.height_m=0.2
+# rung 6: a finer bed (2800 discs of 2.5 mm: the intruder 10 bead diameters), the shipped walls, 2 seeds
+python3 $L docs/results/profile/finer --seeds 2 --duration 12 --set beads.count=2800 --set beads.radius_m=0.00125
 # rung 5: no front/back walls (the pure 2D bed in the field)
 python3 $L docs/results/profile/nowalls --set box.front_back_friction=0
 # the paper's inset (radius) and its tapping remark, in the shipped physics
