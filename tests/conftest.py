@@ -1,4 +1,5 @@
 import os
+from pathlib import Path
 
 import pytest
 
@@ -19,3 +20,16 @@ def write_scene(tmp_path, text, name="scene.toml"):
     path = tmp_path / name
     path.write_text(text)
     return path
+
+
+def children_of(pid: int) -> list[int]:
+    """The pids of ``pid``'s live child processes (from /proc: the tests that check workers die with their parent)."""
+    kids = []
+    for path in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = path.read_text().rsplit(")", 1)[1].split()
+        except (OSError, IndexError):
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(path.parent.name))
+    return kids

@@ -20,6 +20,8 @@ import pytest
 
 from sandbox.cli import main
 
+from .conftest import children_of
+
 QUICK = ["--set", "duration_s=0.3", "--quiet"]
 
 
@@ -39,16 +41,6 @@ def _ran_now(out):
     return json.loads((out / "fit.json").read_text())["sweep"]["ran_now"]
 
 
-def _children(pid):
-    kids = []
-    for path in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = path.read_text().rsplit(")", 1)[1].split()
-        except (OSError, IndexError):
-            continue
-        if int(fields[1]) == pid:
-            kids.append(int(path.parent.name))
-    return kids
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
@@ -58,10 +50,10 @@ def test_a_run_whose_worker_was_killed_is_not_recorded_and_the_next_invocation_r
             "duration_s=3", "--workers", "2", "--out", str(out), "--quiet"]
     proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 60
-    while len(_children(proc.pid)) < 2 and time.time() < deadline:
+    while len(children_of(proc.pid)) < 2 and time.time() < deadline:
         time.sleep(0.05)
     time.sleep(0.5)  # inside their first runs
-    os.kill(_children(proc.pid)[0], signal.SIGKILL)  # as the OOM killer would
+    os.kill(children_of(proc.pid)[0], signal.SIGKILL)  # as the OOM killer would
     _, stderr = proc.communicate(timeout=120)
     lines = stderr.strip().splitlines()
     assert proc.returncode == 4 and len(lines) == 1, stderr

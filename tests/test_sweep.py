@@ -17,6 +17,8 @@ from sandbox.cli import main
 from sandbox.show.plots import COMPARISON_SIZE_PX
 from sandbox.studies.sweep import aggregate
 
+from .conftest import children_of
+
 SWEEP = ["sweep", "smoke", "--ratios", "0.5,3", "--seeds", "2", "--set", "duration_s=1.0", "--quiet"]
 
 
@@ -247,18 +249,6 @@ def test_one_sweep_per_folder_and_a_dead_sweeps_lock_is_taken_over(tmp_path, cap
     assert len(_rows(out)) == 1 and not (out / ".sweep.lock").exists()
 
 
-def _children(pid):
-    from pathlib import Path
-
-    kids = []
-    for path in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = path.read_text().rsplit(")", 1)[1].split()
-        except (OSError, IndexError):
-            continue
-        if int(fields[1]) == pid:
-            kids.append(int(path.parent.name))
-    return kids
 
 
 def _running(pid):
@@ -282,9 +272,9 @@ def test_workers_of_a_killed_sweep_do_not_outlive_it(tmp_path):
     workers = {}
     deadline = time.time() + 60
     for sig, (_, proc) in sweeps.items():
-        while len(_children(proc.pid)) < 2 and proc.poll() is None and time.time() < deadline:
+        while len(children_of(proc.pid)) < 2 and proc.poll() is None and time.time() < deadline:
             time.sleep(0.1)
-        workers[sig] = _children(proc.pid)
+        workers[sig] = children_of(proc.pid)
         assert len(workers[sig]) >= 2, f"{sig.name}: the sweep never started its workers"
     time.sleep(0.5)  # the workers are inside their first run
     for sig, (_, proc) in sweeps.items():

@@ -6,11 +6,12 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import pytest
 
 from sandbox.studies.tasks import LocalRunner, open_runner, run_all
+
+from .conftest import children_of
 
 linux_only = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
 
@@ -32,16 +33,6 @@ def _alive(pid):
         return False
 
 
-def _children(pid):
-    kids = []
-    for path in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = path.read_text().rsplit(")", 1)[1].split()
-        except (OSError, IndexError):
-            continue
-        if int(fields[1]) == pid:
-            kids.append(int(path.parent.name))
-    return kids
 
 
 def _gone(pids, within=10.0):
@@ -120,9 +111,9 @@ def test_workers_of_every_command_die_with_it_even_after_kill_9(tmp_path):
     try:
         deadline = time.time() + 60
         for name, proc in procs.items():
-            while len(_children(proc.pid)) < 2 and proc.poll() is None and time.time() < deadline:
+            while len(children_of(proc.pid)) < 2 and proc.poll() is None and time.time() < deadline:
                 time.sleep(0.05)
-            workers[name] = _children(proc.pid)
+            workers[name] = children_of(proc.pid)
             assert len(workers[name]) >= 2, f"{name}: its workers never started"
         time.sleep(0.5)  # inside their runs
         for proc in procs.values():
