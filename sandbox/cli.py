@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from .core.errors import EXIT_EXECUTOR, EXIT_INPUT, EXIT_NUMERICAL, ExecutorError, InputError, NumericalError, shorten
+from .core.geometry import MASS_RATIO_VALIDATED
 
 
 class _Parser(argparse.ArgumentParser):
@@ -565,6 +566,12 @@ def human_summary(s: dict) -> str:
               + f"; max overlap {s['max_overlap_ratio']:.3f} bead radii, "
               f"{s['escaped']} escaped" if rtf else f"simulated {s['sim_time_s']:.2f} s")
     lines = [measured, model, timing]
+    mass = s.get("intruder_bead_mass_ratio")
+    low, high = MASS_RATIO_VALIDATED
+    if mass is not None and not low <= mass <= high:
+        lines.append(f"OUTSIDE THE VALIDATED ENVELOPE: the intruder weighs {mass:.3g} bead masses, outside the "
+                     f"{low:g}-{high:g} the stress map validates (benchmarks/results/stress): read these numbers "
+                     f"with care")
     if s.get("error"):
         lines.append(f"STOPPED BY A GUARD: {s['error']}")
     return "\n".join(lines)

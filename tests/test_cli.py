@@ -60,3 +60,16 @@ def test_the_text_summary_never_states_a_direction_against_the_velocity_it_shows
                    velocity_top_mm_s=13.0, transit_line_r2=0.99)
     text = human_summary(summary)
     assert "RISES: v = +12.00 ± 2.00 mm/s" in text and "+11.0 / +12.0 / +13.0 mm/s" in text and "R² = 0.99" in text
+
+
+def test_a_run_outside_the_validated_mass_envelope_says_so():
+    # heavier intruders than the stress map validates (1000 bead masses) run: the summary and the text say where
+    import json
+
+    from sandbox.cli import human_summary
+
+    summary = json.loads(sb.run(sb.load_scene("smoke", {"duration_s": 0.3, "intruder.density_ratio": 200})).to_json())
+    assert summary["intruder_bead_mass_ratio"] > 1000
+    assert "OUTSIDE THE VALIDATED ENVELOPE" in human_summary(summary)
+    summary["intruder_bead_mass_ratio"] = 40.0
+    assert "OUTSIDE" not in human_summary(summary)

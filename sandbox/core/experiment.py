@@ -213,6 +213,7 @@ class Experiment:
             trajectory_sha256=self.trajectory_sha256(),
             sandbox_version=__version__,
             **gas_summary(world.gas),
+            intruder_bead_mass_ratio=self.guards.intruder_mass_ratio(),
             force_models=[model.name for model in world.force_models],
             force_model_shares=world.pipeline.shares(),
             error=str(self.error) if self.error is not None else None,

@@ -166,6 +166,9 @@ class RunSummary:
     gas_max_pressure_over_ambient: float | None = _doc("`field`: that over the ambient pressure (the linearised "
                                                        "equation holds while it is ≪ 1; the solve uses the full "
                                                        "pressure form)", default=None)
+    intruder_bead_mass_ratio: float | None = _doc(
+        "the intruder's mass over a mean bead's; the stress map validates 0.01-1000 (lighter ones are refused at load, "
+        "heavier ones run but the text output says they are outside it)", default=None)
     force_models: list | None = _doc(
         "the force models each physics step ran, in order (`gas` or `field`, then `walls`; empty: vacuum without "
         "walls, which runs none)", default=None)
