@@ -31,6 +31,8 @@ PISTON_SCENE = "reverse_buoyancy_piston"  # the ablation scene: the uniform pist
 # The scene field of the field's update interval (physics steps between field solves) and the values varied
 UPDATE_INTERVAL_FIELD = "gas.update_interval"
 UPDATE_INTERVALS = (1, 2, 4)
+# the substepping rule's field (the drive's peak speed may move a disc this many radii per physics step)
+TRAVEL_FIELD = "solver.max_travel_ratio"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -54,6 +56,7 @@ def piston_overrides(scene_name: str) -> dict:
 
 
 def configuration(quick: bool, name: str) -> Configuration:
+    from ...core.scene import Solver
     from .step_cost import FIELD_SCENE, smoke_with_force_models
 
     if name == "piston":
@@ -88,8 +91,15 @@ def configuration(quick: bool, name: str) -> Configuration:
                 "gas.cell_bead_diameters": (1.5, 2.0, 3.0)}
         reference = {"solver.dt_s": 1 / 8000, "solver.iterations": 30}
     axes[UPDATE_INTERVAL_FIELD] = UPDATE_INTERVALS[:2] if quick else UPDATE_INTERVALS
+    axes[TRAVEL_FIELD] = (Solver().max_travel_ratio,)  # as shipped
     reference[UPDATE_INTERVAL_FIELD] = 1
     settings = [dict(zip(axes, values)) for values in itertools.product(*axes.values())]
+    if not quick:
+        # the one step that could run the shipped bed faster than the clock (pymunk alone takes ~600 us of a
+        # 1/2000 s step on 700 discs): 1/1000 s, allowed to move a disc half a radius a step at the drive's peak
+        # speed instead of substepping it back to 1/2000
+        settings += [{"solver.dt_s": 1 / 1000, "solver.iterations": it, "gas.cell_bead_diameters": 2.0,
+                      UPDATE_INTERVAL_FIELD: k, TRAVEL_FIELD: 0.5} for it in (3, 5) for k in (1, 2)]
     # the reference keeps each bed's shipped cell: the cell is the field's coarse-graining, part of the model
     return Configuration(beds, settings, reference, "cell_bead_diameters", {"duration_s": 1.0 if quick else 10.0})
 
@@ -158,7 +168,8 @@ def _pareto_front(rows: list[dict]) -> dict:
     return front
 
 
-SHORT_NAMES = {"dt_s": "dt", "iterations": "it", "slop_ratio": "slop", "broadphase": "", "cell_bead_diameters": "cell"}
+SHORT_NAMES = {"dt_s": "dt", "iterations": "it", "slop_ratio": "slop", "broadphase": "", "cell_bead_diameters": "cell",
+               "max_travel_ratio": "travel"}
 
 
 def _setting_text(row: dict) -> str:
