@@ -9,7 +9,8 @@ Each physics step runs, in this order:
 ``forces``
     The scene's force models (:class:`ForceModel`), in the scene's order: the gas first, then the walls. The
     bodies' batch state is read once for all of them, a shared force array is zeroed before them and pushed
-    into the space once after them; a model may also add to the space's gravity (the uniform gas's bed
+    into the space once after them (both through the bodies' memory in one compiled loop where that is checked
+    to hold, :mod:`~sandbox.core.body_memory`, else through pymunk.batch); a model may also add to the space's gravity (the uniform gas's bed
     acceleration) or set engine-side limits (constraints). A scene with no force model reads, zeroes and pushes
     nothing.
 ``engine``
@@ -31,6 +32,8 @@ import numpy as np
 import pymunk
 import pymunk.batch
 from pymunk._chipmunk_cffi import lib as _lib
+
+from .body_memory import read_state, write_forces
 
 BODY_FIELDS = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
 STAGES = ("drive", "read", "forces", "push", "engine", "guard")
@@ -103,6 +106,10 @@ class StepPipeline:
         self._read_buffer = pymunk.batch.Buffer()
         self._force_buffer = pymunk.batch.Buffer()
         self._force_buffer.set_float_buf(self.state.force.reshape(-1))
+        # the rows' cpBody addresses when the compiled access to them is checked to hold (body_memory.py): then
+        # the reads and the push are one compiled loop each instead of pymunk.batch's (None: pymunk.batch)
+        self.addresses: np.ndarray | None = None
+        self._state = np.zeros((rows, 4))
         # per-stage wall time (s) and steps timed: every step when :attr:`timing` is on (``sandbox bench
         # step-cost``), else one step in TIMING_SAMPLE (what a run's summary reports as each model's share)
         self.timing = False
@@ -119,14 +126,30 @@ class StepPipeline:
         self.models = tuple(models)
         self.model_seconds = {model.name: 0.0 for model in self.models}
 
+    def use_direct_access(self, addresses: np.ndarray | None) -> None:
+        """Read and push through the rows' cpBody ``addresses`` (:func:`~sandbox.core.body_memory.direct_access`,
+        which checked them; the same numbers as pymunk.batch, to the bit), or through pymunk.batch (``None``)."""
+        self.addresses = addresses
+
     def read_bodies(self) -> np.ndarray:
-        """Every non-static body's x, y, vx, vy (rows in pymunk's order, lab frame), into the shared buffer."""
+        """Every batch row's x, y, vx, vy (rows in pymunk's order, lab frame), into the shared buffer."""
+        if self.addresses is not None:
+            read_state(self.addresses, self._state)
+            self.state.bodies = self._state
+            return self._state
         buf = self._read_buffer
         buf.clear()
         pymunk.batch.get_space_bodies(self.space, BODY_FIELDS, buf)
         state = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(-1, 4)
         self.state.bodies = state
         return state
+
+    def push_forces(self) -> None:
+        """The shared force array onto the bodies (every row)."""
+        if self.addresses is not None:
+            write_forces(self.addresses, self.state.force)
+        else:
+            pymunk.batch.set_space_bodies(self.space, pymunk.batch.BodyFields.FORCE, self._force_buffer)
 
     def run(self, first: int, count: int) -> int:
         """Physics steps ``first`` … ``first + count − 1``; returns how many were taken (fewer when the guard or a
@@ -142,9 +165,7 @@ class StepPipeline:
         reads = any(model.reads_bodies for model in models)
         adds = any(model.adds_forces for model in models)
         force = state.force
-        push = pymunk.batch.set_space_bodies
-        fields, force_buffer = pymunk.batch.BodyFields.FORCE, self._force_buffer
-        read = self.read_bodies
+        read, push = self.read_bodies, self.push_forces
         # the guard reads the intruder's centre straight from chipmunk: Body.position builds a Vec2d, which
         # costs more than the comparison (issue 21: the loop's own time)
         body = self.intruder._body
@@ -199,7 +220,7 @@ class StepPipeline:
                     return n - first
                 g = state.gravity
                 if adds:
-                    push(space, fields, force_buffer)
+                    push()
                     if timing:
                         t1 = clock()
                         seconds["push"] += t1 - t0

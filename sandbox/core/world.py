@@ -31,6 +31,7 @@ import numpy as np
 import pymunk
 import pymunk.batch
 
+from .body_memory import direct_access
 from .drive import STANDARD_GRAVITY
 from .gas import NoGas, UniformGas, make_gas
 from .geometry import intruder_start, lattice_pitch, lattice_sites
@@ -117,6 +118,7 @@ class World:
         inside = (-reach, scene.box.width_m + reach, -reach, scene.box.height_m + reach)
         self.pipeline = StepPipeline(self.space, self.drive, self.frame, self.physics_dt, self._box_body,
                                      self.intruder, inside, self.batch_rows, self.gravity)
+        self.pipeline.use_direct_access(direct_access(self.space, self.batch_ids))
         self.probes = BedProbes(self)
         self.halted: dict | None = None  # set when the per-step guard stopped the stepping
         if settle:

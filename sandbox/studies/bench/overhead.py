@@ -14,7 +14,9 @@ Two configurations, each two worlds built from one seed, so both integrate bit-f
 
 The repeats are interleaved in alternating order; each repeat's ratio is its sandbox time over the bare
 time next to it, and the case reports their min, median and max (one noisy repeat is told apart from a
-regression); ``overhead_ratio`` is the median.
+regression); ``overhead_ratio`` is the median. Then a control: the bare loop on both worlds, interleaved alike
+(``control_ratio_*``): the same code on the same physics, so what it shows is the two worlds' own difference
+(where pymunk's bodies and contacts landed in memory), the floor under what ``overhead_ratio`` can resolve.
 """
 
 from __future__ import annotations
@@ -120,8 +122,25 @@ def measure(scene_name: str, overrides: dict, steps: int, repeats: int):
             sandbox_times.append(median_time(sandbox_loop, 1, warmup=0)[0])
             bare_times.append(bare())
     ratios = [s / b for s, b in zip(sandbox_times, bare_times)]
+    # the control, after the sandbox's last repeat (its experiment is not stepped again): the bare loop on both
+    # worlds, interleaved alike. Same code, same physics: whatever ratio this shows comes from the two worlds
+    # themselves (where their bodies and contacts sit in memory), not from the sandbox's loop
+    def sandbox_world_bare(count=steps):
+        wall = bare_loop(world, count * world.substeps)
+        world.step_count += count
+        return wall
+
+    control = []
+    for k in range(repeats):
+        if k % 2:
+            b = bare()
+            a = sandbox_world_bare()
+        else:
+            a = sandbox_world_bare()
+            b = bare()
+        control.append(a / b)
     same = (world.intruder.position == bare_world.intruder.position and world.halted is None
-            and world.step_count == bare_world.step_count)
+            and world.step_count == bare_world.step_count)  # after both: the loops integrated the same physics
     bare_step = statistics.median(bare_times) / physics_steps
     ratio = statistics.median(ratios)
     return {"scene": scene.name, "overrides": overrides, "force_models": [m.name for m in world.force_models],
@@ -129,6 +148,8 @@ def measure(scene_name: str, overrides: dict, steps: int, repeats: int):
             "sandbox_ms_per_step": 1e3 * statistics.median(sandbox_times) / physics_steps,
             "bare_ms_per_step": 1e3 * bare_step, "overhead_ratio": ratio, "ratio_min": min(ratios),
             "ratio_median": ratio, "ratio_max": max(ratios), "ratios": ratios, "identical_physics": bool(same),
+            "control_ratio_median": statistics.median(control), "control_ratio_min": min(control),
+            "control_ratio_max": max(control), "control_ratios": control,
             "target": TARGET, "passed": ratio <= TARGET and bool(same)}, world
 
 
@@ -158,4 +179,5 @@ def headline(r: dict) -> str:
     return "; ".join(f"{name} ({c['scene']}): overhead_ratio {c['overhead_ratio']:.3f} "
                      f"[{c['ratio_min']:.3f}-{c['ratio_max']:.3f} over {c['repeats']} repeats]"
                      f"{'' if c['identical_physics'] else ' PHYSICS DIFFERS'}"
+                     f" (control, bare loop on both worlds: {c['control_ratio_median']:.3f})"
                      for name, c in r["configurations"].items()) + f" (target <= {r['target']})"

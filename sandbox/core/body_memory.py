@@ -1,0 +1,89 @@
+"""The bodies' positions, velocities and forces read and written in one compiled loop, not through pymunk.batch.
+
+``pymunk.batch`` reads the bodies through a C callback per body and sets each force with ``cpBodySetForce``,
+which also wakes the body and walks its contacts (for sleeping, which the sandbox never uses): 24 µs to read
+and 48 µs to push 701 bodies a step on the shipped bed, the largest part of the step pipeline's own batch
+work (``sandbox bench step-cost``: ``read``, ``push``). Chipmunk's ``cpBody`` holds ``p``, ``v`` and ``f`` at
+fixed offsets, so a compiled loop over the bodies' addresses does both in a few µs.
+
+That layout is private to the Chipmunk pymunk bundles, so :func:`direct_access` checks it on the world's own
+bodies before anything uses it: every batch row must be one of the space's bodies, the loop must read exactly what
+``pymunk.batch`` reads, and a force it writes must be what ``Body.force`` then reports. Where any of that
+fails (another pymunk), it returns ``None`` and the pipeline keeps ``pymunk.batch``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pymunk
+import pymunk.batch
+from numba import carray, njit, types
+from numba.extending import intrinsic
+from pymunk._chipmunk_cffi import ffi
+
+# cpBody (Chipmunk 7, chipmunk_structs.h), in doubles: velocity_func, position_func, m, m_inv, i, i_inv, cog (2),
+# then p (8, 9), v (10, 11), f (12, 13)
+_P, _V, _F = 8, 10, 12
+_DOUBLES = 14
+
+
+@intrinsic
+def _as_doubles(typingctx, address):
+    """An integer address as a pointer to doubles (numba has no cast from int to pointer of its own)."""
+    signature = types.CPointer(types.float64)(types.uint64)
+
+    def codegen(context, builder, sig, args):
+        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
+
+    return signature, codegen
+
+
+@njit(cache=True)
+def read_state(addresses, out):
+    """Each row's x, y, vx, vy (lab frame) into ``out`` (rows, 4), from the bodies at ``addresses`` (uint64)."""
+    for r in range(addresses.shape[0]):
+        body = carray(_as_doubles(addresses[r]), (_DOUBLES,))
+        out[r, 0] = body[_P]
+        out[r, 1] = body[_P + 1]
+        out[r, 2] = body[_V]
+        out[r, 3] = body[_V + 1]
+
+
+@njit(cache=True)
+def write_forces(addresses, force):
+    """Each row's force (rows, 2) onto the bodies at ``addresses``: what ``cpBodySetForce`` sets, without the wake-up."""
+    for r in range(addresses.shape[0]):
+        body = carray(_as_doubles(addresses[r]), (_DOUBLES,))
+        body[_F] = force[r, 0]
+        body[_F + 1] = force[r, 1]
+
+
+def direct_access(space: pymunk.Space, ids: np.ndarray) -> np.ndarray | None:
+    """The addresses to hand :func:`read_state` and :func:`write_forces` for the rows ``ids`` (pymunk.batch's
+    BODY_ID, in its order), or ``None`` when the layout does not hold for this pymunk (then use pymunk.batch).
+
+    The addresses are the rows' ``cpBody`` pointers, taken from the space's own bodies (an id is pymunk's handle of
+    the Python body, not the address). Checked: every id is one of the space's bodies, once; the compiled read
+    gives pymunk.batch's numbers to the bit; a force written is what ``Body.force`` reports. The bodies' forces are zero again afterwards (as after a step).
+    """
+    if space.sleep_time_threshold != float("inf"):
+        return None  # sleeping bodies need the wake-up cpBodySetForce does
+    by_id = {body.id: body for body in (*space.bodies, space.static_body)}  # the batch lists the static body too
+    if len(ids) == 0 or any(int(i) not in by_id for i in ids) or len(set(ids.tolist())) != len(ids):
+        return None
+    bodies = {int(ffi.cast("uintptr_t", by_id[int(i)]._body)): by_id[int(i)] for i in ids}
+    addresses = np.fromiter(bodies, dtype=np.uint64, count=len(bodies))
+    buffer = pymunk.batch.Buffer()
+    pymunk.batch.get_space_bodies(space, pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY, buffer)
+    expected = np.frombuffer(buffer.float_buf(), dtype=np.float64).reshape(-1, 4)
+    state = np.zeros((addresses.size, 4))
+    read_state(addresses, state)
+    if expected.shape != state.shape or not np.array_equal(state, expected):
+        return None
+    probe = np.arange(1.0, 2.0 * addresses.size + 1.0).reshape(-1, 2) * 1e-3
+    write_forces(addresses, probe)
+    written = [tuple(bodies[int(a)].force) for a in addresses]
+    write_forces(addresses, np.zeros_like(probe))
+    if not np.array_equal(np.array(written), probe):
+        return None
+    return addresses

@@ -1,0 +1,58 @@
+"""The compiled access to the bodies' memory: the numbers of pymunk.batch to the bit, or not used at all."""
+
+import numpy as np
+import pymunk
+import pymunk.batch
+
+from sandbox.core.body_memory import direct_access, read_state, write_forces
+from sandbox.core.experiment import Experiment
+from sandbox.core.scene import load_scene
+from sandbox.studies.bench.step_cost import smoke_with_force_models
+
+FIELDS = pymunk.batch.BodyFields.POSITION | pymunk.batch.BodyFields.VELOCITY
+
+
+def _batch_state(space):
+    buffer = pymunk.batch.Buffer()
+    pymunk.batch.get_space_bodies(space, FIELDS, buffer)
+    return np.frombuffer(buffer.float_buf(), dtype=np.float64).reshape(-1, 4).copy()
+
+
+def test_reads_and_writes_are_pymunk_batchs_on_a_shaken_bed():
+    experiment = Experiment(load_scene("smoke", {"duration_s": 0.3}))
+    world = experiment.world
+    addresses = world.pipeline.addresses
+    assert addresses is not None, "the layout holds for the pymunk the project pins"
+    experiment.advance_to(200)  # moving discs: the check is not of a bed at rest
+    state = np.zeros((addresses.size, 4))
+    read_state(addresses, state)
+    assert np.array_equal(state, _batch_state(world.space))
+    force = np.random.default_rng(1).normal(size=(addresses.size, 2))
+    write_forces(addresses, force)
+    assert world.intruder.force == tuple(force[world.intruder_row])
+    assert all(bead.force == tuple(force[row]) for bead, row in zip(world.beads, world.bead_rows))
+
+
+def test_a_run_is_the_same_to_the_bit_through_the_bodies_memory_and_through_pymunk_batch():
+    scene = load_scene("smoke", {**smoke_with_force_models(), "duration_s": 0.5})
+    hashes = []
+    for direct in (True, False):
+        experiment = Experiment(scene)
+        if not direct:
+            experiment.world.pipeline.use_direct_access(None)
+        assert (experiment.world.pipeline.addresses is not None) == direct
+        hashes.append(experiment.run()["trajectory_sha256"])
+    assert hashes[0] == hashes[1]
+
+
+def test_it_is_refused_where_it_cannot_be_vouched_for():
+    world = Experiment(load_scene("smoke", {"duration_s": 0.1})).world
+    ids = world.batch_ids
+    assert direct_access(world.space, ids) is not None
+    # a row that is none of the space's bodies, a row twice, no rows
+    assert direct_access(world.space, np.append(ids[:-1], np.uint64(12345))) is None
+    assert direct_access(world.space, np.append(ids[:-1], ids[0])) is None
+    assert direct_access(world.space, ids[:0]) is None
+    # sleeping bodies need the wake-up that setting a force through pymunk does
+    world.space.sleep_time_threshold = 1.0
+    assert direct_access(world.space, ids) is None
