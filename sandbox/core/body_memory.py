@@ -87,3 +87,70 @@ def direct_access(space: pymunk.Space, ids: np.ndarray) -> np.ndarray | None:
     if not np.array_equal(np.array(written), probe):
         return None
     return addresses
+
+
+# The contacts, walked from each body (sandbox/core/wall_friction.py): cpBody's arbiterList (upstream's layout, checked through userData and space
+# at the offsets before it, below) and cpArbiter's and cpContact's fields at the offsets pymunk's own cffi
+# declarations give (``ffi.offsetof``), in bytes
+_BODY_USER_DATA, _BODY_SPACE, BODY_ARBITER_LIST = 184, 216, 232
+
+
+def arbiter_layout() -> np.ndarray:
+    """[body_a, thread_a.next, thread_b.next, count, contacts, n, state, sizeof(cpContact), jnAcc, jtAcc, the
+    state from which an arbiter has no contacts (CP_ARBITER_STATE_CACHED)], bytes."""
+    arbiter, contact = ffi.typeof("cpArbiter"), ffi.typeof("struct cpContact")
+    cached = {name: value for value, name in ffi.typeof("enum cpArbiterState").elements.items()}
+    return np.array([ffi.offsetof(arbiter, "body_a"), ffi.offsetof(arbiter, "thread_a"),
+                     ffi.offsetof(arbiter, "thread_b"), ffi.offsetof(arbiter, "count"),
+                     ffi.offsetof(arbiter, "contacts"), ffi.offsetof(arbiter, "n"), ffi.offsetof(arbiter, "state"),
+                     ffi.sizeof(contact), ffi.offsetof(contact, "jnAcc"), ffi.offsetof(contact, "jtAcc"),
+                     cached["CP_ARBITER_STATE_CACHED"]], dtype=np.int64)
+
+
+@intrinsic
+def _as_words(typingctx, address):
+    """An integer address as a pointer to 64-bit words."""
+    signature = types.CPointer(types.uint64)(types.uint64)
+
+    def codegen(context, builder, sig, args):
+        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.uint64)))
+
+    return signature, codegen
+
+
+@intrinsic
+def _as_int32s(typingctx, address):
+    """An integer address as a pointer to C ints."""
+    signature = types.CPointer(types.int32)(types.uint64)
+
+    def codegen(context, builder, sig, args):
+        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int32)))
+
+    return signature, codegen
+
+
+@njit(cache=True, inline="always")
+def word_at(address, offset):
+    """The 64-bit word (a pointer) ``offset`` bytes past ``address``."""
+    return carray(_as_words(address + np.uint64(offset)), (1,))[0]
+
+
+@njit(cache=True, inline="always")
+def double_at(address, offset):
+    return carray(_as_doubles(address + np.uint64(offset)), (1,))[0]
+
+
+@njit(cache=True, inline="always")
+def int32_at(address, offset):
+    return carray(_as_int32s(address + np.uint64(offset)), (1,))[0]
+
+
+def body_links_hold(space: pymunk.Space, ids: np.ndarray, addresses: np.ndarray) -> bool:
+    """Whether every row's cpBody holds its pymunk handle (userData) and its space at upstream's offsets: then the
+    arbiterList just after them is where upstream's layout puts it."""
+    space_address = np.uint64(int(ffi.cast("uintptr_t", space._space)))
+    for body_id, address in zip(ids, addresses):
+        words = np.frombuffer(ffi.buffer(ffi.cast("char *", int(address)), BODY_ARBITER_LIST + 8), dtype=np.uint64)
+        if words[_BODY_USER_DATA // 8] != body_id or words[_BODY_SPACE // 8] != space_address:
+            return False
+    return True

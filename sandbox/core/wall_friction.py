@@ -23,8 +23,9 @@ vertical share, smoothed into the local stress, and scaled or capped by Janssen'
 contacts (a bed in flight) feels none.
 
 ``box.front_back_friction`` is the product μ_w K (0, the default, is a pure 2D bed and costs nothing).
-Cost: one arbiter read through ``pymunk.batch`` and one compiled call per physics step, ~50–100 µs
-for the shipped bed's ~1200 contacts (``sandbox bench gas-cost``).
+Cost: the contacts read by walking each body's list in pymunk's memory (:mod:`~sandbox.core.body_memory`,
+where checked to give pymunk.batch's loads to the bit; else one ``pymunk.batch`` arbiter read, ~80 µs for the
+shipped bed's ~1200 contacts) and one compiled call per physics step (``sandbox bench step-cost``).
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ import pymunk
 import pymunk.batch
 from numba import njit
 
+from .body_memory import BODY_ARBITER_LIST, arbiter_layout, body_links_hold, double_at, int32_at, word_at
 from .pipeline import ForceModel, StepState
 
 _ARBITER_FIELDS = (pymunk.batch.ArbiterFields.BODY_A_ID | pymunk.batch.ArbiterFields.BODY_B_ID
@@ -89,17 +91,55 @@ def contact_loads(bodies, impulses, keys, rows, bits, dt, load, vertical=False):
     for k in range(bodies.shape[0]):
         # pymunk lists the contacts in an order that changes from process to process (a hash of addresses):
         # summed in fixed point, the load is the same whatever the order, and so is the run
-        magnitude = math.hypot(impulses[k, 0], impulses[k, 1])
-        if vertical and magnitude > 0.0:
-            magnitude = 2.0 * impulses[k, 1] * impulses[k, 1] / magnitude
-        scaled = magnitude / dt * _FIXED + 0.5
-        if not scaled < 9.0e18:  # a non-finite or absurd impulse (a blow-up the guards report): no load from it
-            continue
-        f = np.int64(math.floor(scaled))
+        f = _fixed_load(impulses[k, 0], impulses[k, 1], dt, vertical)
         for side in range(2):
             row = _row_of(bodies[k, side], keys, rows, bits)
             if row >= 0:
                 load[row] += f
+
+
+@njit(cache=True, inline="always")
+def _fixed_load(ix, iy, dt, vertical):
+    """One contact's load from its total impulse (ix, iy) over the step, in units of 2^-40 N (0 if non-finite)."""
+    magnitude = math.hypot(ix, iy)
+    if vertical and magnitude > 0.0:
+        magnitude = 2.0 * iy * iy / magnitude
+    scaled = magnitude / dt * _FIXED + 0.5
+    if not scaled < 9.0e18:  # a non-finite or absurd impulse (a blow-up the guards report): no load from it
+        return np.int64(0)
+    return np.int64(math.floor(scaled))
+
+
+@njit(cache=True)
+def walked_contact_loads(addresses, layout, dt, load, vertical=False):
+    """:func:`contact_loads` from each row's own list of contacts in pymunk's memory (``addresses``: the rows'
+    cpBody pointers; ``layout``: :func:`~sandbox.core.body_memory.arbiter_layout`), not through pymunk.batch.
+
+    Each arbiter's total impulse is summed over its contacts as ``cpArbiterTotalImpulse`` sums it (its sign aside:
+    the load takes the magnitude, or the square of the vertical part), so every row's load is the batch one to the
+    bit; a row sums its own contacts, where the batch form adds each contact to both of its rows.
+    """
+    for r in range(addresses.shape[0]):
+        body = addresses[r]
+        total = np.int64(0)
+        arbiter = word_at(body, BODY_ARBITER_LIST)
+        while arbiter != 0:
+            count = int32_at(arbiter, layout[3]) if int32_at(arbiter, layout[6]) < layout[10] else 0
+            contacts = word_at(arbiter, layout[4])
+            nx = double_at(arbiter, layout[5])
+            ny = double_at(arbiter, layout[5] + 8)
+            sx = 0.0
+            sy = 0.0
+            for i in range(count):
+                contact = contacts + np.uint64(i * layout[7])
+                jn = double_at(contact, layout[8])
+                jt = double_at(contact, layout[9])
+                sx = sx + (nx * jn - ny * jt)
+                sy = sy + (nx * jt + ny * jn)
+            total += _fixed_load(sx, sy, dt, vertical)
+            # the body's next contact: along the thread of the side it is on
+            arbiter = word_at(arbiter, layout[1] if word_at(arbiter, layout[0]) == body else layout[2])
+        load[r] = total
 
 
 @njit(cache=True)
@@ -225,14 +265,16 @@ class WallFriction(ForceModel):
                  radii: np.ndarray, masses: np.ndarray, intruder_row: int, space: pymunk.Space | None = None,
                  static: bool = False, load: str = "contacts", janssen: str = "none", width_m: float = 0.0,
                  layer_depth_m: float = 0.0,
-                 bead_density_kg_m3: float = 0.0, height_m: float = 0.0):
+                 bead_density_kg_m3: float = 0.0, height_m: float = 0.0, addresses: np.ndarray | None = None):
         """``ids``: the body id of every ``pymunk.batch`` row (the world's layout); ``rows``, ``radii``,
         ``masses``: the beads' and the intruder's rows and sizes (intruder last); ``space``: the one
         :meth:`apply_step` reads the contacts of; ``static``, ``load``, ``janssen``: ``box.front_back_static``,
         ``box.front_back_load`` and ``box.front_back_janssen``; ``width_m``, ``height_m``: the box's inner width and
         height (the bed's surface when ``janssen`` is not ``"none"``, the stress grid of ``load="stress"``);
         ``layer_depth_m``, ``bead_density_kg_m3``: the disc layer's thickness and the beads' density (the Janssen
-        column's load of ``janssen="cap"``)."""
+        column's load of ``janssen="cap"``); ``addresses``: the rows' cpBody pointers when the step pipeline reads
+        the bodies' memory (:mod:`~sandbox.core.body_memory`): then the contacts are walked from each body where
+        that is checked to give pymunk.batch's loads (:meth:`_walk_checked`)."""
         self.space = space
         self.static = bool(static)
         self.vertical = load in ("vertical", "stress")
@@ -267,6 +309,33 @@ class WallFriction(ForceModel):
         self._buffer = pymunk.batch.Buffer()
         self._buffer.set_float_buf(self.force.reshape(-1))
         self._contacts = pymunk.batch.Buffer()
+        self.addresses = None
+        self._arbiter_layout = arbiter_layout()
+        if addresses is not None and space is not None and self._walk_checked(space, ids, addresses):
+            self.addresses = addresses
+
+    def _walk_checked(self, space: pymunk.Space, ids: np.ndarray, addresses: np.ndarray) -> bool:
+        """Whether walking each body's contacts in memory gives pymunk.batch's loads to the bit, on this space's
+        contacts now, both the magnitude and the vertical form (there must be some: a bed at rest has them)."""
+        if not body_links_hold(space, ids, addresses):
+            return False
+        walked, batch = np.zeros_like(self.load), np.zeros_like(self.load)
+        dt = 1e-3  # any step: the same conversion on both sides
+        for vertical in (False, True):
+            walked_contact_loads(addresses, self._arbiter_layout, dt, walked, vertical)
+            self._batch_loads(space, dt, batch, vertical)
+            if not batch.any() or not np.array_equal(walked, batch):
+                return False
+        return True
+
+    def _batch_loads(self, space: pymunk.Space, dt: float, load: np.ndarray, vertical: bool) -> None:
+        """Each row's contact load through pymunk.batch's list of the space's contacts."""
+        contacts = self._contacts
+        contacts.clear()
+        pymunk.batch.get_space_arbiters(space, _ARBITER_FIELDS, contacts)
+        bodies = np.frombuffer(contacts.int_buf(), dtype=np.uint64).reshape(-1, 2)
+        impulses = np.frombuffer(contacts.float_buf(), dtype=np.float64).reshape(-1, 2)
+        contact_loads(bodies, impulses, self.keys, self.rows, self.bits, dt, load, vertical)
 
     def add(self, space: pymunk.Space, state: np.ndarray, box_vy: float, intruder_mass: float, dt: float,
             force: np.ndarray) -> None:
@@ -277,12 +346,10 @@ class WallFriction(ForceModel):
 
     def _add(self, space: pymunk.Space, state: np.ndarray, box_vy: float, dt: float, force: np.ndarray,
              g_eff: float = 0.0, box_y: float = 0.0) -> None:
-        contacts = self._contacts
-        contacts.clear()
-        pymunk.batch.get_space_arbiters(space, _ARBITER_FIELDS, contacts)
-        bodies = np.frombuffer(contacts.int_buf(), dtype=np.uint64).reshape(-1, 2)
-        impulses = np.frombuffer(contacts.float_buf(), dtype=np.float64).reshape(-1, 2)
-        contact_loads(bodies, impulses, self.keys, self.rows, self.bits, dt, self.load, self.vertical)
+        if self.addresses is not None and space is self.space:
+            walked_contact_loads(self.addresses, self._arbiter_layout, dt, self.load, self.vertical)
+        else:
+            self._batch_loads(space, dt, self.load, self.vertical)
         if self.smoothed:
             smooth_loads(self.load, state, self.bead_rows, self.bead_radii, box_y, self.width_m, self.height_m,
                          self.cell_m, self.smoothed_load)

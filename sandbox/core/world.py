@@ -282,7 +282,7 @@ class World:
                             static=box.front_back_static, load=box.front_back_load,
                             janssen=box.front_back_janssen, width_m=box.width_m,
                             layer_depth_m=box.depth_m, bead_density_kg_m3=self.scene.beads.density_kg_m3,
-                            height_m=box.height_m)
+                            height_m=box.height_m, addresses=self.pipeline.addresses)
 
     def set_density_ratio(self, density_ratio: float) -> None:
         """Give the intruder density ``density_ratio · ρm`` (allowed at any time, e.g. live in the viewer)."""
