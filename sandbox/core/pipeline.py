@@ -9,9 +9,9 @@ Each physics step runs, in this order:
 ``forces``
     The scene's force models (:class:`ForceModel`), in the scene's order: the gas first, then the walls. The
     bodies' batch state is read once for all of them, a shared force array is zeroed before them and pushed
-    into the space once after them (both through the bodies' memory in one compiled loop where that is checked
-    to hold, :mod:`~sandbox.core.body_memory`, else through pymunk.batch); a model may also add to the space's gravity (the uniform gas's bed
-    acceleration) or set engine-side limits (constraints). A scene with no force model reads, zeroes and pushes
+    into the space once after them (both through the bodies' memory in one compiled loop where that is
+    checked to hold, :mod:`~sandbox.core.body_memory`, else through pymunk.batch); a model may also add to the
+    space's gravity (the uniform gas's bed acceleration) or set engine-side limits (constraints). A scene with no force model reads, zeroes and pushes
     nothing.
 ``engine``
     ``space.step(dt)``: pymunk's contacts and constraints.
