@@ -16,7 +16,8 @@ The repeats are interleaved in alternating order; each repeat's ratio is its san
 time next to it, and the case reports their min, median and max (one noisy repeat is told apart from a
 regression); ``overhead_ratio`` is the median. Then a control: the bare loop on both worlds, interleaved alike
 (``control_ratio_*``): the same code on the same physics, so what it shows is the two worlds' own difference
-(where pymunk's bodies and contacts landed in memory), the floor under what ``overhead_ratio`` can resolve.
+(where pymunk's bodies and contacts landed in memory), the floor under what ``overhead_ratio`` can resolve;
+``overhead_over_control`` is the one over the other: the loop's own share with the worlds' difference taken out.
 """
 
 from __future__ import annotations
@@ -150,6 +151,8 @@ def measure(scene_name: str, overrides: dict, steps: int, repeats: int):
             "ratio_median": ratio, "ratio_max": max(ratios), "ratios": ratios, "identical_physics": bool(same),
             "control_ratio_median": statistics.median(control), "control_ratio_min": min(control),
             "control_ratio_max": max(control), "control_ratios": control,
+            # the loop's own share, with the two worlds' own difference (the control) taken out
+            "overhead_over_control": ratio / statistics.median(control),
             "target": TARGET, "passed": ratio <= TARGET and bool(same)}, world
 
 
@@ -179,5 +182,6 @@ def headline(r: dict) -> str:
     return "; ".join(f"{name} ({c['scene']}): overhead_ratio {c['overhead_ratio']:.3f} "
                      f"[{c['ratio_min']:.3f}-{c['ratio_max']:.3f} over {c['repeats']} repeats]"
                      f"{'' if c['identical_physics'] else ' PHYSICS DIFFERS'}"
-                     f" (control, bare loop on both worlds: {c['control_ratio_median']:.3f})"
+                     f" (control, bare loop on both worlds: {c['control_ratio_median']:.3f}; overhead over it "
+                     f"{c['overhead_over_control']:.3f})"
                      for name, c in r["configurations"].items()) + f" (target <= {r['target']})"
