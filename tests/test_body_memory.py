@@ -77,3 +77,11 @@ def test_the_contacts_walked_in_memory_give_pymunk_batchs_wall_loads_to_the_bit(
             assert np.array_equal(walked, batch), (step, vertical)
             compared += int(batch.any())
     assert compared > 10, "most of the steps compared had contacts"
+
+
+def test_checking_the_layout_adds_no_body_to_the_space():
+    """The lab frame's world never uses the space's own static body: the check must not create one (pymunk makes
+    it on first access), or pymunk.batch would list a row more than the world laid out."""
+    world = Experiment(load_scene("smoke", {"solver.frame": "lab", "gas.model": "darcy", "duration_s": 0.1})).world
+    assert world.pipeline.addresses is not None
+    assert len(_batch_state(world.space)) == world.batch_rows

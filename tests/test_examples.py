@@ -45,7 +45,8 @@ def test_a_plot_of_a_trajectory(tmp_path, target):
 
 def test_scene_checks_a_pytest_user_parametrizes(tmp_path):
     """The example as a user runs it, on the smoke scene only (every shipped scene would take minutes)."""
-    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-k", "smoke",
+    # -n 0: in this one process (the repository's addopts spread tests over every core; one test needs none)
+    proc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "-n", "0", "-k", "smoke",
                            str(EXAMPLES / "test_scene_checks.py")], cwd=tmp_path, capture_output=True, text=True,
                           timeout=120)
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -68,7 +68,9 @@ def direct_access(space: pymunk.Space, ids: np.ndarray) -> np.ndarray | None:
     """
     if space.sleep_time_threshold != float("inf"):
         return None  # sleeping bodies need the wake-up cpBodySetForce does
-    by_id = {body.id: body for body in (*space.bodies, space.static_body)}  # the batch lists the static body too
+    # the batch lists the space's static body too, which holds no place in space.bodies: reached through the shapes
+    # on it (reading Space.static_body would create one and add it to the space, changing the batch's rows)
+    by_id = {body.id: body for body in (*space.bodies, *(shape.body for shape in space.shapes))}
     if len(ids) == 0 or any(int(i) not in by_id for i in ids) or len(set(ids.tolist())) != len(ids):
         return None
     bodies = {int(ffi.cast("uintptr_t", by_id[int(i)]._body)): by_id[int(i)] for i in ids}
