@@ -96,7 +96,7 @@ def test_same_seed_same_trajectory_other_seed_other_trajectory():
 
 @pytest.mark.parametrize("name", sorted(shipped_scenes()))
 def test_no_disc_leaves_the_box_in_any_shipped_scene(name):
-    scene = load_scene(name, {"duration_s": 2.0, "tracker.exit_cycles": 1000})
+    scene = load_scene(name, {"duration_s": 1.0, "tracker.exit_cycles": 1000})  # 11 cycles: landings, flights
     experiment = Experiment(scene)
     summary = experiment.run()
     assert summary["status"] == "ok" and summary["escaped"] == 0

@@ -162,7 +162,7 @@ def run(quick: bool, out: Path) -> dict:
 
     # quick: still ~0.1 s a repeat for the bare bed, so timer noise stays small
     steps = {"vacuum": 2000 if quick else 4000, "field": 300 if quick else 4000, "bare bed": 4000}
-    repeats = 5 if quick else 9
+    repeats = 3 if quick else 9
     results, worlds = {}, {}
     for name, (scene, overrides) in configurations(quick).items():
         results[name], worlds[name] = measure(scene, overrides, steps[name], repeats)
