@@ -79,6 +79,8 @@ def test_overhead_scaling_pareto_and_time_to_answer_are_well_formed(quick, shipp
         assert len(c["control_ratios"]) == c["repeats"]
         assert c["control_ratio_min"] <= c["control_ratio_median"] <= c["control_ratio_max"]
         assert c["overhead_over_control"] == c["overhead_ratio"] / c["control_ratio_median"]
+        assert len(c["same_world_ratios"]) == c["repeats"]
+        assert c["same_world_ratio_min"] <= c["same_world_ratio_median"] <= c["same_world_ratio_max"]
     rows = r["scaling"]["rows"]
     assert [row["discs"] for row in rows] == [101, 301]
     assert all(row["us_per_disc_step"] > 0 and row["bytes_per_disc"] > 0 for row in rows)

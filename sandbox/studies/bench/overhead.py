@@ -18,6 +18,8 @@ regression); ``overhead_ratio`` is the median. Then a control: the bare loop on 
 (``control_ratio_*``): the same code on the same physics, so what it shows is the two worlds' own difference
 (where pymunk's bodies and contacts landed in memory), the floor under what ``overhead_ratio`` can resolve;
 ``overhead_over_control`` is the one over the other: the loop's own share with the worlds' difference taken out.
+Last, both loops in turn on the sandbox's own world (``same_world_ratio_*``): no layout difference at all, the
+repeats then time consecutive stretches of the bed's motion instead of the same one.
 """
 
 from __future__ import annotations
@@ -129,6 +131,10 @@ def measure(scene_name: str, overrides: dict, steps: int, repeats: int):
     def sandbox_world_bare(count=steps):
         wall = bare_loop(world, count * world.substeps)
         world.step_count += count
+        # the experiment skips the strobes the bare loop stepped past, so its next chunk strobes on schedule
+        while experiment.next_strobe_step < world.step_count:
+            experiment.cycle += 1
+            experiment.next_strobe_step = experiment._strobe_step(experiment.cycle)
         return wall
 
     control = []
@@ -142,6 +148,21 @@ def measure(scene_name: str, overrides: dict, steps: int, repeats: int):
         control.append(a / b)
     same = (world.intruder.position == bare_world.intruder.position and world.halted is None
             and world.step_count == bare_world.step_count)  # after both: the loops integrated the same physics
+
+    # the same world, both loops in turn (alternating order): no difference of memory layout between the two, at
+    # the price of consecutive stretches of the bed's motion (averaged over the repeats)
+    same_world = []
+    for k in range(repeats):
+        if k % 2:
+            b = sandbox_world_bare()
+            a = median_time(sandbox_loop, 1, warmup=0)[0]
+        else:
+            a = median_time(sandbox_loop, 1, warmup=0)[0]
+            b = sandbox_world_bare()
+        same_world.append(a / b)
+    if experiment.done or world.halted is not None:
+        raise RuntimeError(f"overhead: {scene.name} stopped during the case ({experiment.stop_reason}): its chunks "
+                           "timed less than they should")
     bare_step = statistics.median(bare_times) / physics_steps
     ratio = statistics.median(ratios)
     return {"scene": scene.name, "overrides": overrides, "force_models": [m.name for m in world.force_models],
@@ -153,6 +174,8 @@ def measure(scene_name: str, overrides: dict, steps: int, repeats: int):
             "control_ratio_max": max(control), "control_ratios": control,
             # the loop's own share, with the two worlds' own difference (the control) taken out
             "overhead_over_control": ratio / statistics.median(control),
+            "same_world_ratio_median": statistics.median(same_world), "same_world_ratio_min": min(same_world),
+            "same_world_ratio_max": max(same_world), "same_world_ratios": same_world,
             "target": TARGET, "passed": ratio <= TARGET and bool(same)}, world
 
 
@@ -183,5 +206,5 @@ def headline(r: dict) -> str:
                      f"[{c['ratio_min']:.3f}-{c['ratio_max']:.3f} over {c['repeats']} repeats]"
                      f"{'' if c['identical_physics'] else ' PHYSICS DIFFERS'}"
                      f" (control, bare loop on both worlds: {c['control_ratio_median']:.3f}; overhead over it "
-                     f"{c['overhead_over_control']:.3f})"
+                     f"{c['overhead_over_control']:.3f}; both loops on one world {c['same_world_ratio_median']:.3f})"
                      for name, c in r["configurations"].items()) + f" (target <= {r['target']})"
