@@ -28,7 +28,7 @@ def run(quick: bool, out: Path) -> dict:
     experiment = Experiment(scene)
     surface = pygame.Surface((1280, 720))
     renderer = Renderer(experiment, (1280, 720))
-    frames = 60 if quick else 300
+    frames = 20 if quick else 300  # quick: the tests check the fields, not the figure
     per_frame = max(1, int(round(1 / 30 / experiment.world.dt)))
     draw = []
     for _ in range(frames):  # the simulation runs between frames, as in a real export
@@ -37,7 +37,7 @@ def run(quick: bool, out: Path) -> dict:
         renderer.draw(surface)
         draw.append(time.perf_counter() - start)
     draw_ms = 1e3 * np.array(draw[5:])
-    duration = 1.0 if quick else 6.0
+    duration = 0.5 if quick else 6.0
     fixed = {**overrides, "duration_s": duration, "tracker.exit_cycles": 100_000}
     headless = Experiment(load_scene("reverse_buoyancy_heavy", fixed))
     start = time.perf_counter()
