@@ -64,7 +64,8 @@ def direct_access(space: pymunk.Space, ids: np.ndarray) -> np.ndarray | None:
 
     The addresses are the rows' ``cpBody`` pointers, taken from the space's own bodies (an id is pymunk's handle of
     the Python body, not the address). Checked: every id is one of the space's bodies, once; the compiled read
-    gives pymunk.batch's numbers to the bit; a force written is what ``Body.force`` reports. The bodies' forces are zero again afterwards (as after a step).
+    gives pymunk.batch's numbers to the bit; a force written is what ``Body.force`` reports. The bodies' forces
+    are zero again afterwards (as after a step).
     """
     if space.sleep_time_threshold != float("inf"):
         return None  # sleeping bodies need the wake-up cpBodySetForce does
@@ -91,9 +92,9 @@ def direct_access(space: pymunk.Space, ids: np.ndarray) -> np.ndarray | None:
     return addresses
 
 
-# The contacts, walked from each body (sandbox/core/wall_friction.py): cpBody's arbiterList (upstream's layout, checked through userData and space
-# at the offsets before it, below) and cpArbiter's and cpContact's fields at the offsets pymunk's own cffi
-# declarations give (``ffi.offsetof``), in bytes
+# The contacts, walked from each body (sandbox/core/wall_friction.py): cpBody's arbiterList (upstream's layout,
+# checked through userData and space at the offsets before it: body_links_hold) and cpArbiter's and cpContact's
+# fields at the offsets pymunk's own cffi declarations give (``ffi.offsetof``), in bytes
 _BODY_USER_DATA, _BODY_SPACE, BODY_ARBITER_LIST = 184, 216, 232
 
 
@@ -139,11 +140,13 @@ def word_at(address, offset):
 
 @njit(cache=True, inline="always")
 def double_at(address, offset):
+    """The double ``offset`` bytes past ``address``."""
     return carray(_as_doubles(address + np.uint64(offset)), (1,))[0]
 
 
 @njit(cache=True, inline="always")
 def int32_at(address, offset):
+    """The C int ``offset`` bytes past ``address``."""
     return carray(_as_int32s(address + np.uint64(offset)), (1,))[0]
 
 
