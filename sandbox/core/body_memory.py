@@ -27,15 +27,23 @@ _P, _V, _F = 8, 10, 12
 _DOUBLES = 14
 
 
-@intrinsic
-def _as_doubles(typingctx, address):
-    """An integer address as a pointer to doubles (numba has no cast from int to pointer of its own)."""
-    signature = types.CPointer(types.float64)(types.uint64)
+def _pointer_cast(item, name: str):
+    """A compiled cast of an integer address to a pointer to ``item`` (numba has no cast from int to pointer)."""
+    pointer = types.CPointer(item)
 
-    def codegen(context, builder, sig, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.float64)))
+    def cast(typingctx, address):
+        def codegen(context, builder, sig, args):
+            return builder.inttoptr(args[0], context.get_value_type(pointer))
 
-    return signature, codegen
+        return pointer(types.uint64), codegen
+
+    cast.__name__ = cast.__qualname__ = name
+    return intrinsic(cast)
+
+
+_as_doubles = _pointer_cast(types.float64, "_as_doubles")
+_as_words = _pointer_cast(types.uint64, "_as_words")  # pointers and 64-bit words
+_as_int32s = _pointer_cast(types.int32, "_as_int32s")  # C ints
 
 
 @njit(cache=True)
@@ -108,28 +116,6 @@ def arbiter_layout() -> np.ndarray:
                      ffi.offsetof(arbiter, "contacts"), ffi.offsetof(arbiter, "n"), ffi.offsetof(arbiter, "state"),
                      ffi.sizeof(contact), ffi.offsetof(contact, "jnAcc"), ffi.offsetof(contact, "jtAcc"),
                      cached["CP_ARBITER_STATE_CACHED"]], dtype=np.int64)
-
-
-@intrinsic
-def _as_words(typingctx, address):
-    """An integer address as a pointer to 64-bit words."""
-    signature = types.CPointer(types.uint64)(types.uint64)
-
-    def codegen(context, builder, sig, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.uint64)))
-
-    return signature, codegen
-
-
-@intrinsic
-def _as_int32s(typingctx, address):
-    """An integer address as a pointer to C ints."""
-    signature = types.CPointer(types.int32)(types.uint64)
-
-    def codegen(context, builder, sig, args):
-        return builder.inttoptr(args[0], context.get_value_type(types.CPointer(types.int32)))
-
-    return signature, codegen
 
 
 @njit(cache=True, inline="always")

@@ -82,6 +82,14 @@ class Experiment:
             if world.step_count == self.next_strobe_step:
                 self._strobe()
 
+    def skip_missed_strobes(self) -> None:
+        """After the world was stepped outside :meth:`advance_to` (a benchmark's bare loop), skip the strobes it
+        stepped past, so the next :meth:`advance_to` strobes on schedule (it would otherwise wait for one that is
+        behind it)."""
+        while self.next_strobe_step < self.world.step_count:
+            self.cycle += 1
+            self.next_strobe_step = self._strobe_step(self.cycle)
+
     def _halted(self) -> None:
         """The world's per-step guard stopped it (the intruder left the box or went non-finite): trip now."""
         positions, velocities = self.world.all_state()

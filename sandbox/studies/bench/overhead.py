@@ -131,10 +131,7 @@ def measure(scene_name: str, overrides: dict, steps: int, repeats: int):
     def sandbox_world_bare(count=steps):
         wall = bare_loop(world, count * world.substeps)
         world.step_count += count
-        # the experiment skips the strobes the bare loop stepped past, so its next chunk strobes on schedule
-        while experiment.next_strobe_step < world.step_count:
-            experiment.cycle += 1
-            experiment.next_strobe_step = experiment._strobe_step(experiment.cycle)
+        experiment.skip_missed_strobes()  # so its next chunk strobes on schedule
         return wall
 
     control = []
