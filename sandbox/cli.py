@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import io
 import json
 import os
 import sys
@@ -292,6 +293,12 @@ def main(argv: list[str] | None = None) -> int:
     previous = None
     if threading.current_thread() is threading.main_thread():
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    if argv is None and hasattr(signal, "SIGUSR1"):
+        import faulthandler
+
+        # `kill -USR1 PID` prints every thread's stack and goes on: how a command that seems stuck is diagnosed
+        with contextlib.suppress(ValueError, OSError, AttributeError, io.UnsupportedOperation):
+            faulthandler.register(signal.SIGUSR1, file=real_stderr, all_threads=True, chain=False)
     watchdog = contextlib.ExitStack()
     try:
         # a signal ends the command even inside an engine call that never returns; argv None: our own process

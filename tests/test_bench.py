@@ -81,6 +81,9 @@ def test_overhead_scaling_pareto_and_time_to_answer_are_well_formed(quick, shipp
         assert c["overhead_over_control"] == c["overhead_ratio"] / c["control_ratio_median"]
         assert len(c["same_world_ratios"]) == c["repeats"]
         assert c["same_world_ratio_min"] <= c["same_world_ratio_median"] <= c["same_world_ratio_max"]
+        # the same pairs on the thread's CPU clock
+        assert c["cpu_ratio_min"] <= c["cpu_overhead_ratio"] == c["cpu_ratio_median"] <= c["cpu_ratio_max"]
+        assert c["cpu_ratio_min"] > 0 and c["control_cpu_ratio_median"] > 0 and c["same_world_cpu_ratio_median"] > 0
     rows = r["scaling"]["rows"]
     assert [row["discs"] for row in rows] == [101, 301]
     assert all(row["us_per_disc_step"] > 0 and row["bytes_per_disc"] > 0 for row in rows)

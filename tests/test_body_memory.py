@@ -21,7 +21,9 @@ def _batch_state(space):
 def test_reads_and_writes_are_pymunk_batchs_on_a_shaken_bed():
     experiment = Experiment(load_scene("smoke", {"duration_s": 0.3}))
     world = experiment.world
-    addresses = world.pipeline.addresses
+    # a world without force models never reads or pushes a force each step: it skips the check (and numba)
+    assert world.force_models == () and world.pipeline.addresses is None
+    addresses = direct_access(world.space, world.batch_ids)
     assert addresses is not None, "the layout holds for the pymunk the project pins"
     experiment.advance_to(200)  # moving discs: the check is not of a bed at rest
     state = np.zeros((addresses.size, 4))

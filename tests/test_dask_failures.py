@@ -83,8 +83,12 @@ def _kill_when_recorded(command, out, victim, timeout=120):
     try:
         _, stderr = command.communicate(timeout=NO_WORKERS_GRACE_S + 50)
     except subprocess.TimeoutExpired:
+        command.send_signal(signal.SIGUSR1)  # the CLI prints every thread's stack: where it is stuck
+        time.sleep(2)
         command.kill()
-        pytest.fail("still running 60 s after its workers or scheduler were killed")
+        _, stderr = command.communicate()
+        pytest.fail(f"still running {NO_WORKERS_GRACE_S + 50:g} s after its workers or scheduler were killed; "
+                    f"its stacks:\n{stderr[-6000:]}")
     return command.returncode, stderr, time.perf_counter() - killed
 
 

@@ -29,9 +29,18 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy import stats
+from scipy.special import stdtrit
 
 from .scene import Tracker as TrackerSettings
+
+
+def t95(dof: int) -> float:
+    """The two-sided 95 % Student-t factor for ``dof`` degrees of freedom (``scipy.stats.t.ppf(0.975, dof)`` to the bit).
+
+    scipy.special's inverse CDF rather than scipy.stats: the same number without the second of import time
+    scipy.stats costs every command (and every worker process) that starts.
+    """
+    return float(stdtrit(dof, 0.975))
 
 
 @dataclass(frozen=True)
@@ -90,7 +99,7 @@ def fit_velocity(t, y, lag: int | None = None) -> VelocityEstimate:
         gamma_k = float(u[k:] @ u[:-k]) / m
         var += 2.0 * (1.0 - k / (lag + 1)) * gamma_k * float(z[k:] @ z[:-k])
     se = math.sqrt(max(var, 0.0))
-    ci = float(stats.t.ppf(0.975, n - 2)) * se
+    ci = t95(n - 2) * se
     return VelocityEstimate(slope, se, ci, n, lag, float(t[0]), float(t[-1]))
 
 

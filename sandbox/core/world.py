@@ -118,7 +118,8 @@ class World:
         inside = (-reach, scene.box.width_m + reach, -reach, scene.box.height_m + reach)
         self.pipeline = StepPipeline(self.space, self.drive, self.frame, self.physics_dt, self._box_body,
                                      self.intruder, inside, self.batch_rows, self.gravity)
-        self.pipeline.use_direct_access(direct_access(self.space, self.batch_ids))
+        if scene.gas.model != "none" or scene.box.front_back_friction:
+            self._use_direct_access()  # before the walls are built: they walk the contacts from these addresses
         self.probes = BedProbes(self)
         self.halted: dict | None = None  # set when the per-step guard stopped the stepping
         if settle:
@@ -210,6 +211,14 @@ class World:
         beads = np.array([row_of[b.id] for b in self.beads], dtype=np.intp)
         return beads, row_of[self.intruder.id]
 
+    def _use_direct_access(self) -> None:
+        """Read and push the bodies through their memory (checked here, :mod:`~sandbox.core.body_memory`).
+
+        Only for a world with force models: the check loads numba's compiled code, some 0.9 s of a command's
+        start, which a scene that never reads or pushes a force each step has no use for.
+        """
+        self.pipeline.use_direct_access(direct_access(self.space, self.batch_ids))
+
     # ------------------------------------------------------------------ settling
     def settle(self) -> None:
         """Drop the bed under plain gravity for settle_s, then measure it and weigh the intruder."""
@@ -244,6 +253,8 @@ class World:
                                      self.intruder_row, self.bulk_density_kg_m3, volume, self.physics_dt))
         if self.wall_friction is not None:
             models.append(self.wall_friction)
+        if models and self.pipeline.addresses is None:
+            self._use_direct_access()  # a force model switched on in a world built without one
         self.pipeline.set_models(models)
         for model in models:
             model.intruder_changed(self.intruder.mass, self.density_ratio)

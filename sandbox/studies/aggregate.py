@@ -12,7 +12,8 @@ import math
 from typing import Any
 
 import numpy as np
-from scipy import stats
+
+from ..core.tracker import t95
 
 
 def _float(value) -> float | None:
@@ -39,7 +40,7 @@ def per_ratio_means(rows: list[dict]) -> list[dict]:
             if v.size > 1:
                 se = float(v.std(ddof=1) / math.sqrt(v.size))
                 entry["se_mm_s"] = se
-                entry["ci95_mm_s"] = float(stats.t.ppf(0.975, v.size - 1)) * se
+                entry["ci95_mm_s"] = t95(v.size - 1) * se
             else:  # one seed: fall back on the run's own interval
                 entry["se_mm_s"] = _float(group[0]["velocity_se_mm_s"])
                 entry["ci95_mm_s"] = _float(group[0]["velocity_ci95_mm_s"])

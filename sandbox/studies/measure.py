@@ -56,14 +56,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from scipy import stats
-
 from ..core import budget
 from ..core.errors import ExecutorError, NumericalError, invalid
 from ..core.outputs import clean_for_json, write_json
 from ..core.progress import Progress
 from ..core.scene import Scene, load_scene
 from ..core.summary import RunSummary
+from ..core.tracker import t95
 from .plan import Condition, plan_conditions, run_task, summary_of
 from .store import Store, open_store
 from .tasks import LocalRunner, check_executor, open_runner
@@ -83,7 +82,7 @@ def pooled(values: list[float]) -> tuple[float | None, float | None]:
     if n < 2:
         return mean, None
     sd = math.sqrt(math.fsum((v - mean) ** 2 for v in values) / (n - 1))
-    return mean, float(stats.t.ppf(0.975, n - 1)) * sd / math.sqrt(n)
+    return mean, t95(n - 1) * sd / math.sqrt(n)
 
 
 def pooled_profile(summaries) -> dict:

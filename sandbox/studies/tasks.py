@@ -54,6 +54,7 @@ from ..core.errors import ExecutorError, InputError, invalid
 WORKERS_PER_CORE = 4  # the most local workers per core (more would only share the cores)
 NO_WORKERS_GRACE_S = 10.0  # a Dask cluster with no workers this long is lost (a nanny restarts one in ~2 s)
 POLL_S = 0.5  # how often a Dask wait looks at the scheduler and its workers
+CALL_TIMEOUT_S = 5.0  # a question to the scheduler unanswered this long counts as no answer (never waits for ever)
 PROBE_TIMEOUT_S = 3.0  # connect, then the scheduler's handshake: a Dask server speaks first
 CONNECT_TIMEOUT_S = 6.0
 WORKERS_TIMEOUT_S = 5.0
@@ -401,7 +402,7 @@ class DaskRunner:
 
     def _nthreads(self) -> int:
         try:
-            return sum(self.client.nthreads().values())
+            return sum(self.client.nthreads(callback_timeout=CALL_TIMEOUT_S).values())
         except Exception:
             return 0
 
@@ -472,7 +473,7 @@ class DaskRunner:
         futures = [self._futures.pop(key) for key in chosen]
         if futures and getattr(self.client, "status", "running") == "running":
             with contextlib.suppress(Exception):
-                self.client.cancel(futures)
+                self.client.sync(self.client._cancel, futures, callback_timeout=CALL_TIMEOUT_S)
         return len(futures)
 
     def close(self) -> None:

@@ -12,9 +12,11 @@ Two configurations, each two worlds built from one seed, so both integrate bit-f
     (read the bodies, zero the forces, each model's ``apply_step``, push, ``space.step``), on its own world's
     Space.
 
-The repeats are interleaved in alternating order; each repeat's ratio is its sandbox time over the bare
-time next to it, and the case reports their min, median and max (one noisy repeat is told apart from a
-regression); ``overhead_ratio`` is the median. Then a control: the bare loop on both worlds, interleaved alike
+The two loops run in short chunks, paired back to back in alternating order; each pair's ratio is the sandbox's
+chunk time over the bare chunk next to it (the same stretch of motion on both worlds), and the case reports their
+min, median and max (one noisy pair is told apart from a regression); ``overhead_ratio`` is the median. Each
+figure is given on the wall clock and on the thread's CPU clock (``cpu_*``: what this VM did not run the thread
+for, a neighbour's turn or the hypervisor's steal, left out). Then a control: the bare loop on both worlds, interleaved alike
 (``control_ratio_*``): the same code on the same physics, so what it shows is the two worlds' own difference
 (where pymunk's bodies and contacts landed in memory), the floor under what ``overhead_ratio`` can resolve;
 ``overhead_over_control`` is the one over the other: the loop's own share with the worlds' difference taken out.
@@ -49,8 +51,8 @@ def configurations(quick: bool) -> dict[str, tuple[str, dict]]:
             "bare bed": ("reverse_buoyancy_heavy_vacuum", {"box.front_back_friction": 0.0})}
 
 
-def bare_loop(world, steps: int) -> float:
-    """``steps`` physics steps of ``world`` by the simplest code that gives its physics; returns the wall time (s).
+def bare_loop(world, steps: int) -> tuple[float, float]:
+    """``steps`` physics steps of ``world`` by the simplest code that gives its physics; its (wall, thread CPU) s.
 
     The apparent gravity is computed before the clock starts (the strictest baseline); the force models, if any,
     run as the pipeline runs them: read the bodies once, zero one force array, each model's ``apply_step``,
@@ -66,17 +68,17 @@ def bare_loop(world, steps: int) -> float:
     gravities = [apparent((n + 0.5) * dt) for n in range(first, first + steps)]
     step = space.step
     if not models:
-        start = time.perf_counter()
+        start, cpu = time.perf_counter(), time.thread_time()
         for g in gravities:
             space.gravity = (0.0, g)
             step(dt)
-        return time.perf_counter() - start
+        return time.perf_counter() - start, time.thread_time() - cpu
     state = StepState(world.batch_rows, dt)
     forces = pymunk.batch.Buffer()
     forces.set_float_buf(state.force.reshape(-1))
     bodies = pymunk.batch.Buffer()
     reads = any(model.reads_bodies for model in models)
-    start = time.perf_counter()
+    start, cpu = time.perf_counter(), time.thread_time()
     for n, g in enumerate(gravities, first):
         if reads:
             bodies.clear()
@@ -89,7 +91,42 @@ def bare_loop(world, steps: int) -> float:
         pymunk.batch.set_space_bodies(space, pymunk.batch.BodyFields.FORCE, forces)
         space.gravity = (0.0, state.gravity)
         step(dt)
-    return time.perf_counter() - start
+    return time.perf_counter() - start, time.thread_time() - cpu
+
+
+def _timed(fn) -> tuple[float, float]:
+    """``fn()``'s (wall, thread CPU) time in s."""
+    start, cpu = time.perf_counter(), time.thread_time()
+    fn()
+    return time.perf_counter() - start, time.thread_time() - cpu
+
+
+def paired(first, second, pairs: int) -> list[tuple[tuple[float, float], tuple[float, float]]]:
+    """``pairs`` times both loops, back to back in alternating order; each pair's two (wall, CPU) times.
+
+    Each loop returns its own (wall, thread CPU) time. Short chunks paired this closely see the same machine state
+    (its frequency, a neighbour's load), so their ratios scatter far less than long repeats do; the thread's CPU
+    clock leaves out the time this VM was not running the thread at all.
+    """
+    times = []
+    for k in range(pairs):
+        if k % 2:
+            b = second()
+            a = first()
+        else:
+            a = first()
+            b = second()
+        times.append((a, b))
+    return times
+
+
+def ratios(times, clock: int) -> list[float]:
+    """Each pair's first over second time on ``clock`` (0 wall, 1 thread CPU)."""
+    return [a[clock] / b[clock] for a, b in times]
+
+
+def _spread(name: str, ratios: list[float]) -> dict:
+    return {f"{name}_median": statistics.median(ratios), f"{name}_min": min(ratios), f"{name}_max": max(ratios)}
 
 
 def measure(scene_name: str, overrides: dict, steps: int, repeats: int):
@@ -108,71 +145,51 @@ def measure(scene_name: str, overrides: dict, steps: int, repeats: int):
     physics_steps = steps * world.substeps
 
     def sandbox_loop(count=steps):
-        experiment.advance_to(world.step_count + count)
+        return _timed(lambda: experiment.advance_to(world.step_count + count))
 
     def bare(count=steps):
-        wall = bare_loop(bare_world, count * world.substeps)
+        times = bare_loop(bare_world, count * world.substeps)
         bare_world.step_count += count
-        return wall
+        return times
 
     sandbox_loop(10), bare(10)
-    sandbox_times, bare_times = [], []
-    for k in range(repeats):  # interleaved, in alternating order, so both see the same machine state
-        if k % 2:
-            bare_times.append(bare())
-            sandbox_times.append(median_time(sandbox_loop, 1, warmup=0)[0])
-        else:
-            sandbox_times.append(median_time(sandbox_loop, 1, warmup=0)[0])
-            bare_times.append(bare())
-    ratios = [s / b for s, b in zip(sandbox_times, bare_times)]
-    # the control, after the sandbox's last repeat (its experiment is not stepped again): the bare loop on both
-    # worlds, interleaved alike. Same code, same physics: whatever ratio this shows comes from the two worlds
+    # the two worlds integrate the same physics chunk by chunk, so each pair times the same stretch of motion
+    main = paired(sandbox_loop, bare, repeats)
+
+    # the control, after the sandbox's last chunk (its experiment is not stepped again): the bare loop on both
+    # worlds, paired alike. Same code, same physics: whatever ratio this shows comes from the two worlds
     # themselves (where their bodies and contacts sit in memory), not from the sandbox's loop
     def sandbox_world_bare(count=steps):
-        wall = bare_loop(world, count * world.substeps)
+        times = bare_loop(world, count * world.substeps)
         world.step_count += count
         experiment.skip_missed_strobes()  # so its next chunk strobes on schedule
-        return wall
+        return times
 
-    control = []
-    for k in range(repeats):
-        if k % 2:
-            b = bare()
-            a = sandbox_world_bare()
-        else:
-            a = sandbox_world_bare()
-            b = bare()
-        control.append(a / b)
+    control = paired(sandbox_world_bare, bare, repeats)
     same = (world.intruder.position == bare_world.intruder.position and world.halted is None
             and world.step_count == bare_world.step_count)  # after both: the loops integrated the same physics
 
-    # the same world, both loops in turn (alternating order): no difference of memory layout between the two, at
-    # the price of consecutive stretches of the bed's motion (averaged over the repeats)
-    same_world = []
-    for k in range(repeats):
-        if k % 2:
-            b = sandbox_world_bare()
-            a = median_time(sandbox_loop, 1, warmup=0)[0]
-        else:
-            a = median_time(sandbox_loop, 1, warmup=0)[0]
-            b = sandbox_world_bare()
-        same_world.append(a / b)
+    # the same world, both loops in turn: no difference of memory layout between the two, at the price of
+    # consecutive stretches of the bed's motion (alternating order, so each loop gets as many earlier stretches)
+    same_world = paired(sandbox_loop, sandbox_world_bare, repeats)
     if experiment.done or world.halted is not None:
         raise RuntimeError(f"overhead: {scene.name} stopped during the case ({experiment.stop_reason}): its chunks "
                            "timed less than they should")
-    bare_step = statistics.median(bare_times) / physics_steps
-    ratio = statistics.median(ratios)
+    wall = ratios(main, 0)
+    ratio = statistics.median(wall)
     return {"scene": scene.name, "overrides": overrides, "force_models": [m.name for m in world.force_models],
             "beads": len(world.beads), "steps_per_repeat": physics_steps, "repeats": repeats,
-            "sandbox_ms_per_step": 1e3 * statistics.median(sandbox_times) / physics_steps,
-            "bare_ms_per_step": 1e3 * bare_step, "overhead_ratio": ratio, "ratio_min": min(ratios),
-            "ratio_median": ratio, "ratio_max": max(ratios), "ratios": ratios, "identical_physics": bool(same),
-            "control_ratio_median": statistics.median(control), "control_ratio_min": min(control),
-            "control_ratio_max": max(control), "control_ratios": control,
+            "sandbox_ms_per_step": 1e3 * statistics.median(a[0] for a, _ in main) / physics_steps,
+            "bare_ms_per_step": 1e3 * statistics.median(b[0] for _, b in main) / physics_steps,
+            "overhead_ratio": ratio, **_spread("ratio", wall), "ratios": wall, "identical_physics": bool(same),
+            # the same pairs on the thread's CPU clock: the VM's steal and other processes' turns left out
+            "cpu_overhead_ratio": statistics.median(ratios(main, 1)), **_spread("cpu_ratio", ratios(main, 1)),
+            **_spread("control_ratio", ratios(control, 0)), "control_ratios": ratios(control, 0),
+            **_spread("control_cpu_ratio", ratios(control, 1)),
             # the loop's own share, with the two worlds' own difference (the control) taken out
-            "overhead_over_control": ratio / statistics.median(control),
-            "same_world_ratio_median": statistics.median(same_world), "same_world_ratio_min": min(same_world),
-            "same_world_ratio_max": max(same_world), "same_world_ratios": same_world,
+            "overhead_over_control": ratio / statistics.median(ratios(control, 0)),
+            **_spread("same_world_ratio", ratios(same_world, 0)), "same_world_ratios": ratios(same_world, 0),
+            **_spread("same_world_cpu_ratio", ratios(same_world, 1)),
             "target": TARGET, "passed": ratio <= TARGET and bool(same)}, world
 
 
@@ -180,9 +197,10 @@ def run(quick: bool, out: Path) -> dict:
     """The sandbox's step loop (drive, force models, guards, strobes, tracker) against a bare space.step loop."""
     from ...core.gas import SolidVelocityProbe
 
-    # quick: still ~0.1 s a repeat for the bare bed, so timer noise stays small
-    steps = {"vacuum": 2000 if quick else 4000, "field": 300 if quick else 4000, "bare bed": 4000}
-    repeats = 3 if quick else 9
+    # 45 short pairs (0.3-0.9 s a chunk) rather than 9 long repeats of the same 36 000 steps: the pairs' ratios
+    # scatter less, and their median is taken over five times as many. quick: ~0.1 s a chunk, timer noise small
+    steps = {"vacuum": 2000 if quick else 800, "field": 300 if quick else 800, "bare bed": 800}
+    repeats = 3 if quick else 45
     results, worlds = {}, {}
     for name, (scene, overrides) in configurations(quick).items():
         results[name], worlds[name] = measure(scene, overrides, steps[name], repeats)
@@ -200,7 +218,8 @@ def run(quick: bool, out: Path) -> dict:
 def headline(r: dict) -> str:
     """One line for the terminal."""
     return "; ".join(f"{name} ({c['scene']}): overhead_ratio {c['overhead_ratio']:.3f} "
-                     f"[{c['ratio_min']:.3f}-{c['ratio_max']:.3f} over {c['repeats']} repeats]"
+                     f"[{c['ratio_min']:.3f}-{c['ratio_max']:.3f} over {c['repeats']} pairs; CPU clock "
+                     f"{c['cpu_overhead_ratio']:.3f}]"
                      f"{'' if c['identical_physics'] else ' PHYSICS DIFFERS'}"
                      f" (control, bare loop on both worlds: {c['control_ratio_median']:.3f}; overhead over it "
                      f"{c['overhead_over_control']:.3f}; both loops on one world {c['same_world_ratio_median']:.3f})"

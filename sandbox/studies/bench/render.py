@@ -23,12 +23,14 @@ def run(quick: bool, out: Path) -> dict:
     from ...core.scene import load_scene
     from ...show.video import render_video
 
-    overrides = {"beads.count": 820, "box.height_m": 0.32}
+    # quick: a quarter of the bed at the piston's step (the tests check the fields, not the figure)
+    overrides = ({"beads.count": 200, "box.height_m": 0.12, "solver.dt_s": 0.0005} if quick
+                 else {"beads.count": 820, "box.height_m": 0.32})
     scene = load_scene("reverse_buoyancy_heavy", overrides)
     experiment = Experiment(scene)
     surface = pygame.Surface((1280, 720))
     renderer = Renderer(experiment, (1280, 720))
-    frames = 20 if quick else 300  # quick: the tests check the fields, not the figure
+    frames = 12 if quick else 300
     per_frame = max(1, int(round(1 / 30 / experiment.world.dt)))
     draw = []
     for _ in range(frames):  # the simulation runs between frames, as in a real export
@@ -37,7 +39,7 @@ def run(quick: bool, out: Path) -> dict:
         renderer.draw(surface)
         draw.append(time.perf_counter() - start)
     draw_ms = 1e3 * np.array(draw[5:])
-    duration = 0.5 if quick else 6.0
+    duration = 0.3 if quick else 6.0
     fixed = {**overrides, "duration_s": duration, "tracker.exit_cycles": 100_000}
     headless = Experiment(load_scene("reverse_buoyancy_heavy", fixed))
     start = time.perf_counter()
