@@ -207,6 +207,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--list", action="store_true", help="name the cases")
     bench.add_argument("--quick", action="store_true", help="small versions (seconds), as the tests run them")
     bench.add_argument("--json", action="store_true", help="print one JSON object with every result")
+    bench.add_argument("--max-seeds", type=int, default=None, metavar="N",
+                       help="time-to-answer: stop each measurement at N seeds (the figures then say what the target "
+                            "would take)")
     bench.add_argument("--out", type=_path, help="results directory (default benchmarks/results; with --quick a "
                        "scratch directory, never the committed results)")
 
@@ -786,7 +789,9 @@ def cmd_bench(args) -> int:
     _check_out_dir(args.out)
     names = args.names or list(CASES)
     out = args.out or default_out(args.quick)
-    results = run_cases(CASES, names, args.quick, out)
+    if args.max_seeds is not None and args.max_seeds < 3:
+        raise InputError(f"--max-seeds {args.max_seeds}: allowed: an integer >= 3")
+    results = run_cases(CASES, names, args.quick, out, max_seeds=args.max_seeds)
     if args.json:
         print(json.dumps(results))
         return 0

@@ -9,6 +9,8 @@ from sandbox.cli import main
 from sandbox.studies.bench import CASES
 from sandbox.studies.bench.validation import exact_bounces
 
+EXTRA = {"time-to-answer-piston": ["--max-seeds", "4"]}  # the cap, tested on the ablation
+
 
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
@@ -24,7 +26,7 @@ def quick(tmp_path_factory):
         if name not in results:
             buffer = io.StringIO()
             with contextlib.redirect_stdout(buffer):
-                assert main(["bench", name, "--quick", "--json", "--out", str(out)]) == 0
+                assert main(["bench", name, "--quick", "--json", "--out", str(out), *EXTRA.get(name, [])]) == 0
             results[name] = json.loads(buffer.getvalue())[name]
         return results[name]
 
@@ -97,6 +99,7 @@ def test_overhead_scaling_pareto_and_time_to_answer_are_well_formed(quick, shipp
         assert row["wall_s_per_sim_s"] > 0 and set(row) >= {"bias_mm_s", "spread_se_mm_s", "error_mm_s",
                                                             "cell_bead_diameters"}
     tta = r["time-to-answer"]
+    assert not tta["max_seeds_given"] and tta["max_seeds"] == 6
     assert tta["sandbox"]["wall_time_s"] > 0 and "first_attempt_pymunk" in tta and "box2d_v3" in tta
     assert tta["overrides"]["gas.model"] == "field" and "uniform gas only" in tta["box2d_v3"]["skipped"]
     _same_answer_on_every_executor(tta)
@@ -118,6 +121,11 @@ def test_the_ablations_measure_the_piston_and_the_bare_bed_under_their_own_names
     tta = quick("time-to-answer-piston")
     assert tta["configuration"] == "piston" and "gas.model" not in tta["overrides"]
     _same_answer_on_every_executor(tta)
+    # --max-seeds 4: every executor stops there, and the case says what its target would take
+    assert tta["max_seeds"] == 4 and tta["max_seeds_given"] and tta["sandbox"]["runs"] <= 4
+    if tta["sandbox"]["stop_reason"] == "max_seeds":
+        need = tta["to_target"]
+        assert need["seeds_needed"] > 4 and need["wall_time_s"] > tta["sandbox"]["wall_time_s"] * 0.99
     scaling = quick("scaling-vacuum")
     assert scaling["physics"] == {} and all(row["models_us_per_disc_step"] == 0 for row in scaling["rows"])
     for stem in ("pareto-piston", "time-to-answer-piston", "scaling-vacuum", "pareto", "scaling"):  # no overwrite
@@ -132,6 +140,14 @@ def test_the_event_driven_reference_itself_is_right():
     gaps = [b[0] - a[0] for a, b in zip(hits, hits[1:])]
     assert all(abs(g - 1 / 11.7) < 1e-9 for g in gaps)
     assert all(abs(h[2] - (-amplitude * omega * math.sin(omega * h[0]))) < 1e-12 for h in hits)  # sticks
+
+
+def test_an_option_no_named_case_takes_is_one_line(capsys):
+    assert main(["bench", "overhead", "--max-seeds", "8"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--max-seeds" in err and "time-to-answer" in err, err
+    assert main(["bench", "time-to-answer", "--max-seeds", "2"]) == 2
+    assert ">= 3" in capsys.readouterr().err
 
 
 def test_unknown_case_prints_the_list(capsys):

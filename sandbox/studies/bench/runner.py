@@ -96,8 +96,12 @@ class Ablation:
         self.__name__ = module.__name__
         self.__doc__ = module.ABLATIONS[configuration]  # its one-line description
 
-    def run(self, quick: bool, out: Path) -> dict:
-        return self.module.run(quick, out, self.configuration)
+    def run(self, quick: bool, out: Path, **options) -> dict:
+        return self.module.run(quick, out, self.configuration, **options)
+
+    @property
+    def OPTIONS(self) -> tuple[str, ...]:  # noqa: N802 - the module attribute's name
+        return getattr(self.module, "OPTIONS", ())
 
     def headline(self, result: dict) -> str:
         return self.module.headline(result)
@@ -125,8 +129,11 @@ def _holds_full_results(out: Path, cases: dict[str, ModuleType]) -> bool:
     return any((resolved / f"{name}.json").exists() for name in cases)
 
 
-def run_cases(cases: dict[str, ModuleType], names: list[str], quick: bool, out: Path) -> dict:
+def run_cases(cases: dict[str, ModuleType], names: list[str], quick: bool, out: Path, **options) -> dict:
     """Run the named cases into ``out``; a quick run refuses any directory that holds full (committed) results.
+
+    ``options`` (e.g. ``max_seeds``) go to the cases that take them (their ``OPTIONS``); naming one that none of
+    the named cases takes is an input error.
 
     Quick cases write their figures and tables under the same names as full ones (``scaling.csv``,
     ``pareto.png``, ...), so a quick run into a full run's directory would replace them.
@@ -134,11 +141,19 @@ def run_cases(cases: dict[str, ModuleType], names: list[str], quick: bool, out: 
     if quick and _holds_full_results(out, cases):
         raise InputError(f"{out}: quick results never go into the committed results directory, nor any directory of full results; "
                          "allowed: another directory (the default is a scratch directory)")
+    given = {key: value for key, value in options.items() if value is not None}
+    for key in given:
+        takers = [name for name in names if key in getattr(cases[name], "OPTIONS", ())]
+        if not takers:
+            allowed = [name for name, case in cases.items() if key in getattr(case, "OPTIONS", ())]
+            raise InputError(f"--{key.replace('_', '-')}: none of {', '.join(names)} takes it; allowed with: "
+                             f"{', '.join(allowed)}")
     results = {"machine": machine(), "quick": quick}
     with output_dir(out):
         for name in names:
             start = time.perf_counter()
-            result = cases[name].run(quick, out)
+            taken = {key: value for key, value in given.items() if key in getattr(cases[name], "OPTIONS", ())}
+            result = cases[name].run(quick, out, **taken)
             result["case_wall_time_s"] = time.perf_counter() - start
             result["machine"] = results["machine"]
             result["quick"] = quick

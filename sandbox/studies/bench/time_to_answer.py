@@ -29,6 +29,7 @@ from pathlib import Path
 NAME = "time-to-answer"
 ABLATIONS = {"piston": "The time-to-answer case's ablation: the piston scene (reverse_buoyancy_piston: uniform "
                        "gas, no walls), the shipped physics before the field."}
+OPTIONS = ("max_seeds",)  # `sandbox bench time-to-answer --max-seeds N`
 SHIPPED_SCENE = "reverse_buoyancy_heavy"
 PISTON_SCENE = "reverse_buoyancy_piston"  # the ablation scene: the uniform piston gas, no walls
 
@@ -45,15 +46,22 @@ def measured_scene(quick: bool, configuration: str) -> tuple[str, dict, int]:
     return (SHIPPED_SCENE if configuration == "shipped" else PISTON_SCENE), {}, 150
 
 
-def run(quick: bool, out: Path, configuration: str = "shipped") -> dict:
-    """Wall time to a ±10 % velocity: one worker vs every core vs Dask; a first-attempt pymunk script, Box2D v3."""
+def run(quick: bool, out: Path, configuration: str = "shipped", max_seeds: int | None = None) -> dict:
+    """Wall time to a ±10 % velocity: one worker vs every core vs Dask; a first-attempt pymunk script, Box2D v3.
+
+    ``max_seeds`` caps every measurement (the shipped heavy scene's ±10 % takes a few hundred seeds): the
+    scaling and the agreement of the executors are measured on the capped answer, and ``to_target`` says how
+    many seeds and how much wall time the target would take at the spread and pace measured.
+    """
     from ...api import measure
     from ...core.scene import load_scene
     from .baselines import ENGINES, measure_engine
 
     target = 0.5 if quick else 0.1
     cores = max(1, os.cpu_count() or 1)
-    name, overrides, max_seeds = measured_scene(quick, configuration)
+    name, overrides, default_max_seeds = measured_scene(quick, configuration)
+    capped = max_seeds is not None
+    max_seeds = max_seeds or default_max_seeds
     stem = NAME if configuration == "shipped" else f"{NAME}-{configuration}"
     scene = load_scene(name, {**overrides, "tracker.stop_rel_ci95": target})
     results: dict[str, dict] = {}
@@ -86,11 +94,37 @@ def run(quick: bool, out: Path, configuration: str = "shipped") -> dict:
             result["wall_time_to_rel_ci95_over_sandbox"] = {
                 level: reached[level] / base_reached[level] for level in reached if level in base_reached}
     _plot_time_to_answer(results, target, out / f"{stem}.png")
-    return {"configuration": configuration, "scene": name, "overrides": scene.overrides, "target_rel_ci95": target, "max_seeds": max_seeds,
+    return {"configuration": configuration, "scene": name, "overrides": scene.overrides, "target_rel_ci95": target,
+            "max_seeds": max_seeds, "max_seeds_given": capped, "to_target": to_target(many, target, cores),
             "scaling": scaling, **results, "engines_in_parallel": 1, "workers_per_engine": cores,
             "rule": "sandbox measure's: seeds in parallel, pooled in seed order, stopping once the Student-t 95 % "
                     "interval of the seed mean is within the target (or the mean is indistinguishable from zero, "
                     "or max_seeds); each run stops at surface, floor, its own CI within the target, or its duration"}
+
+
+def to_target(answer, target: float, workers: int) -> dict:
+    """Seeds and wall time the pooled ±``target`` would take at the spread and per-seed pace of ``answer``.
+
+    n from the seeds' sample spread, n = (t95(n-1) · sd / (target · |mean|))², solved by iteration; the time as
+    n seeds at the measured wall time per seed on ``workers``. An estimate (the spread of a few seeds is itself
+    uncertain), said as one; None when the answer has fewer than 3 seeds or no mean.
+    """
+    import statistics
+
+    from ...core.tracker import t95
+
+    values = answer.velocities_mm_s
+    if len(values) < 3 or not statistics.fmean(values):
+        return {"seeds_needed": None, "wall_time_s": None}
+    cv = statistics.stdev(values) / abs(statistics.fmean(values))
+    n = 3
+    for _ in range(50):
+        n = max(3, math.ceil((t95(n - 1) * cv / target) ** 2))
+    per_seed = answer.wall_time_s / max(1, answer.seeds_used)
+    return {"seeds_needed": n, "seed_cv": cv, "wall_time_per_seed_s": per_seed, "workers": workers,
+            "wall_time_s": n * per_seed, "reached": answer.stop_reason == "precision",
+            "how": "n = (t95(n-1) sd / (target |mean|))^2 from the seeds measured; time = n x the measured wall "
+                   "time per seed on these workers"}
 
 
 def _on_dask(measure, scene, target: float, workers: int, max_seeds: int, quick: bool):
@@ -180,6 +214,11 @@ def headline(r: dict) -> str:
              f"(x{s['time_ratio']:.2f} the time, target <= {s['target_time_ratio']:.2f}; "
              f"{'same answer' if s['same_answer'] else 'DIFFERENT ANSWER'}), Dask {s['dask_wall_time_s']:.1f} s "
              f"({'same answer' if s['dask_same_answer'] else 'DIFFERENT ANSWER'})"]
+    need = r.get("to_target") or {}
+    if need.get("seeds_needed") and not need.get("reached"):
+        parts.append(f"±{100 * r['target_rel_ci95']:g} % would take ~{need['seeds_needed']} seeds, "
+                     f"~{need['wall_time_s'] / 60:.0f} min on {need['workers']} workers (seed spread "
+                     f"{100 * need['seed_cv']:.0f} %)")
     for key in ("first_attempt_pymunk", "box2d_v3"):
         v = r[key]
         if "skipped" in v:
