@@ -16,8 +16,8 @@ The two loops run in short chunks, paired back to back in alternating order; eac
 chunk time over the bare chunk next to it (the same stretch of motion on both worlds), and the case reports their
 min, median and max (one noisy pair is told apart from a regression); ``overhead_ratio`` is the median. Each
 figure is given on the wall clock and on the thread's CPU clock (``cpu_*``: what this VM did not run the thread
-for, a neighbour's turn or the hypervisor's steal, left out). Then a control: the bare loop on both worlds, interleaved alike
-(``control_ratio_*``): the same code on the same physics, so what it shows is the two worlds' own difference
+for, a neighbour's turn or the hypervisor's steal, left out). Then a control: the bare loop on both worlds,
+paired alike (``control_ratio_*``): the same code on the same physics, so what it shows is the two worlds' own difference
 (where pymunk's bodies and contacts landed in memory), the floor under what ``overhead_ratio`` can resolve;
 ``overhead_over_control`` is the one over the other: the loop's own share with the worlds' difference taken out.
 Last, both loops in turn on the sandbox's own world (``same_world_ratio_*``): no layout difference at all, the
@@ -104,9 +104,10 @@ def _timed(fn) -> tuple[float, float]:
 def paired(first, second, pairs: int) -> list[tuple[tuple[float, float], tuple[float, float]]]:
     """``pairs`` times both loops, back to back in alternating order; each pair's two (wall, CPU) times.
 
-    Each loop returns its own (wall, thread CPU) time. Short chunks paired this closely see the same machine state
-    (its frequency, a neighbour's load), so their ratios scatter far less than long repeats do; the thread's CPU
-    clock leaves out the time this VM was not running the thread at all.
+    Each loop returns its own (wall, thread CPU) time. The two halves of a short pair see nearly the same machine
+    state (its frequency, a neighbour's load), and many pairs pin their median down better than a few long
+    repeats do (45 pairs: a 95 % interval of the median some ±2 % wide where single ratios spread ±15 %); the
+    thread's CPU clock leaves out the time this VM was not running the thread at all.
     """
     times = []
     for k in range(pairs):
