@@ -232,3 +232,19 @@ def test_the_field_interval_case_measures_a_force_error_that_grows_with_the_inte
     assert set(rows) == {1, 2, 4, 8} and all(row["field_us_per_step"] > 0 for row in rows.values())
     beads = [rows[k]["beads_force_rel_rms_error"] for k in (2, 4, 8)]
     assert 0 < beads[0] < beads[1] < beads[2]  # solving less often strays further, and k = 1 is the reference
+
+
+def test_the_seeds_a_target_would_take_follow_the_t_interval():
+    # n seeds of spread cv give a 95 % half-width t95(n-1) cv / sqrt(n) of the mean: the smallest n within ±10 %
+    from types import SimpleNamespace
+
+    from sandbox.core.tracker import t95
+    from sandbox.studies.bench.time_to_answer import to_target
+
+    values = [10.0, 14.0, 6.0, 12.0, 8.0]  # mean 10, sd 3.16: cv 0.316
+    need = to_target(SimpleNamespace(velocities_mm_s=values, wall_time_s=50.0, seeds_used=5, stop_reason="max_seeds"),
+                     0.1, 2)
+    n, cv = need["seeds_needed"], need["seed_cv"]
+    assert cv == pytest.approx(math.sqrt(10) / 10)
+    assert t95(n - 1) * cv / math.sqrt(n) <= 0.1 < t95(n - 2) * cv / math.sqrt(n - 1)
+    assert need["wall_time_s"] == pytest.approx(n * 10.0) and not need["reached"]
