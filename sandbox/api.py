@@ -228,7 +228,8 @@ def check(scene: Scene | str | Path, *, quick: bool = False, workers: int | None
         @pytest.mark.parametrize("name", sorted(sb.shipped_scenes()))
         def test_scene(name):
             result = sb.check(name, quick=True)
-            assert result.passed, result.line
+            if not result.passed:  # pytest.fail, not assert: python -O would strip an assert
+                pytest.fail(result.line)
     """
     if not isinstance(scene, Scene):
         scene = load_scene(scene)

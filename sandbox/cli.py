@@ -789,8 +789,10 @@ def cmd_bench(args) -> int:
     _check_out_dir(args.out)
     names = args.names or list(CASES)
     out = args.out or default_out(args.quick)
-    if args.max_seeds is not None and args.max_seeds < 3:
-        raise InputError(f"--max-seeds {args.max_seeds}: allowed: an integer >= 3")
+    from .studies.measure import MIN_SEEDS
+
+    if args.max_seeds is not None and args.max_seeds < MIN_SEEDS:
+        raise InputError(f"--max-seeds {args.max_seeds}: allowed: an integer >= {MIN_SEEDS}")
     results = run_cases(CASES, names, args.quick, out, max_seeds=args.max_seeds)
     if args.json:
         print(json.dumps(results))

@@ -118,8 +118,6 @@ class World:
         inside = (-reach, scene.box.width_m + reach, -reach, scene.box.height_m + reach)
         self.pipeline = StepPipeline(self.space, self.drive, self.frame, self.physics_dt, self._box_body,
                                      self.intruder, inside, self.batch_rows, self.gravity)
-        if scene.gas.model != "none" or scene.box.front_back_friction:
-            self._use_direct_access()  # before the walls are built: they walk the contacts from these addresses
         self.probes = BedProbes(self)
         self.halted: dict | None = None  # set when the per-step guard stopped the stepping
         if settle:
@@ -212,12 +210,14 @@ class World:
         return beads, row_of[self.intruder.id]
 
     def _use_direct_access(self) -> None:
-        """Read and push the bodies through their memory (checked here, :mod:`~sandbox.core.body_memory`).
+        """Read and push the bodies through their memory (checked once, :mod:`~sandbox.core.body_memory`).
 
-        Only for a world with force models: the check loads numba's compiled code, some 0.9 s of a command's
-        start, which a scene that never reads or pushes a force each step has no use for.
+        Asked for by whatever builds a force model, so a world without one never checks: the check loads numba's
+        compiled code, some 0.9 s of a command's start, which a scene that never reads or pushes a force each step
+        has no use for.
         """
-        self.pipeline.use_direct_access(direct_access(self.space, self.batch_ids))
+        if self.pipeline.addresses is None:
+            self.pipeline.use_direct_access(direct_access(self.space, self.batch_ids))
 
     # ------------------------------------------------------------------ settling
     def settle(self) -> None:
@@ -253,8 +253,8 @@ class World:
                                      self.intruder_row, self.bulk_density_kg_m3, volume, self.physics_dt))
         if self.wall_friction is not None:
             models.append(self.wall_friction)
-        if models and self.pipeline.addresses is None:
-            self._use_direct_access()  # a force model switched on in a world built without one
+        if models:
+            self._use_direct_access()
         self.pipeline.set_models(models)
         for model in models:
             model.intruder_changed(self.intruder.mass, self.density_ratio)
@@ -285,6 +285,7 @@ class World:
             return None
         from .wall_friction import WallFriction
 
+        self._use_direct_access()  # the walls walk the contacts from the bodies' addresses
         rows = np.append(self.bead_rows, self.intruder_row)
         radii = np.append(self.bead_radii, self.scene.intruder.radius_m)
         masses = np.array([body.mass for body in self.beads] + [self.intruder.mass])

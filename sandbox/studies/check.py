@@ -19,7 +19,8 @@ a test suite can parametrize over scenes::
     @pytest.mark.parametrize("name", sorted(sb.shipped_scenes()))
     def test_scene(name):
         result = sb.check(name, quick=True)
-        assert result.passed, result.line
+        if not result.passed:  # pytest.fail, not assert: python -O would strip an assert
+            pytest.fail(result.line)
 
 The velocity is the one ``sandbox measure`` pools (a run's fitted ``velocity_mm_s``, else its
 ``transit_velocity_mm_s``): the seed mean, or the one run's with ``quick``; the direction is the

@@ -473,6 +473,7 @@ class DaskRunner:
         futures = [self._futures.pop(key) for key in chosen]
         if futures and getattr(self.client, "status", "running") == "running":
             with contextlib.suppress(Exception):
+                # Client.cancel takes no timeout; its coroutine through Client.sync does (distributed pinned)
                 self.client.sync(self.client._cancel, futures, callback_timeout=CALL_TIMEOUT_S)
         return len(futures)
 

@@ -126,8 +126,8 @@ def ratios(times, clock: int) -> list[float]:
     return [a[clock] / b[clock] for a, b in times]
 
 
-def _spread(name: str, ratios: list[float]) -> dict:
-    return {f"{name}_median": statistics.median(ratios), f"{name}_min": min(ratios), f"{name}_max": max(ratios)}
+def _spread(name: str, values: list[float]) -> dict:
+    return {f"{name}_median": statistics.median(values), f"{name}_min": min(values), f"{name}_max": max(values)}
 
 
 def measure(scene_name: str, overrides: dict, steps: int, repeats: int):
@@ -176,7 +176,7 @@ def measure(scene_name: str, overrides: dict, steps: int, repeats: int):
     if experiment.done or world.halted is not None:
         raise RuntimeError(f"overhead: {scene.name} stopped during the case ({experiment.stop_reason}): its chunks "
                            "timed less than they should")
-    wall = ratios(main, 0)
+    wall, cpu = ratios(main, 0), ratios(main, 1)
     ratio = statistics.median(wall)
     return {"scene": scene.name, "overrides": overrides, "force_models": [m.name for m in world.force_models],
             "beads": len(world.beads), "steps_per_repeat": physics_steps, "repeats": repeats,
@@ -184,7 +184,7 @@ def measure(scene_name: str, overrides: dict, steps: int, repeats: int):
             "bare_ms_per_step": 1e3 * statistics.median(b[0] for _, b in main) / physics_steps,
             "overhead_ratio": ratio, **_spread("ratio", wall), "ratios": wall, "identical_physics": bool(same),
             # the same pairs on the thread's CPU clock: the VM's steal and other processes' turns left out
-            "cpu_overhead_ratio": statistics.median(ratios(main, 1)), **_spread("cpu_ratio", ratios(main, 1)),
+            "cpu_overhead_ratio": statistics.median(cpu), **_spread("cpu_ratio", cpu),
             **_spread("control_ratio", ratios(control, 0)), "control_ratios": ratios(control, 0),
             **_spread("control_cpu_ratio", ratios(control, 1)),
             # the loop's own share, with the two worlds' own difference (the control) taken out

@@ -107,7 +107,7 @@ def to_target(answer, target: float, workers: int) -> dict:
 
     n from the seeds' sample spread, n = (t95(n-1) · sd / (target · |mean|))², solved by iteration; the time as
     n seeds at the measured wall time per seed on ``workers``. An estimate (the spread of a few seeds is itself
-    uncertain), said as one; None when the answer has fewer than 3 seeds or no mean.
+    uncertain), said as one; its figures are None when the answer has fewer than 3 seeds or a zero mean.
     """
     import statistics
 
