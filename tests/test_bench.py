@@ -128,8 +128,13 @@ def test_the_ablations_measure_the_piston_and_the_bare_bed_under_their_own_names
         assert need["seeds_needed"] > 4 and need["wall_time_s"] > tta["sandbox"]["wall_time_s"] * 0.99
     scaling = quick("scaling-vacuum")
     assert scaling["physics"] == {} and all(row["models_us_per_disc_step"] == 0 for row in scaling["rows"])
-    for stem in ("pareto-piston", "time-to-answer-piston", "scaling-vacuum", "pareto", "scaling"):  # no overwrite
-        assert (quick.out / f"{stem}.png").stat().st_size > 0
+    # no overwrite: the shipped cases' figures too (run here if this test process has not run them yet: under
+    # xdist the cases of this module are spread over processes, each with its own scratch directory)
+    quick("pareto"), quick("scaling")
+    figures = {stem: (quick.out / f"{stem}.png").read_bytes()
+               for stem in ("pareto-piston", "time-to-answer-piston", "scaling-vacuum", "pareto", "scaling")}
+    assert all(figures.values())
+    assert figures["pareto-piston"] != figures["pareto"] and figures["scaling-vacuum"] != figures["scaling"]
 
 
 def test_the_event_driven_reference_itself_is_right():
