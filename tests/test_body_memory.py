@@ -42,9 +42,9 @@ def test_a_run_is_the_same_to_the_bit_through_the_bodies_memory_and_through_pymu
         experiment = Experiment(scene)
         if not direct:  # both through pymunk.batch: the bodies' state and forces, and the walls' contacts
             experiment.world.pipeline.use_direct_access(None)
-            experiment.world.wall_friction.addresses = None
+            experiment.world.wall_friction.arbiters = None
         assert (experiment.world.pipeline.addresses is not None) == direct
-        assert (experiment.world.wall_friction.addresses is not None) == direct
+        assert (experiment.world.wall_friction.arbiters is not None) == direct
         hashes.append(experiment.run()["trajectory_sha256"])
     assert hashes[0] == hashes[1]
 
@@ -62,21 +62,20 @@ def test_it_is_refused_where_it_cannot_be_vouched_for():
     assert direct_access(world.space, ids) is None
 
 
-def test_the_contacts_walked_in_memory_give_pymunk_batchs_wall_loads_to_the_bit():
-    from sandbox.core.wall_friction import walked_contact_loads
+def test_the_contacts_read_in_memory_give_pymunk_batchs_wall_loads_to_the_bit():
 
     experiment = Experiment(load_scene("smoke", {**smoke_with_force_models(), "duration_s": 1.0}))
     world = experiment.world
     walls = world.wall_friction
-    assert walls.addresses is not None, "checked at build: the walls walk the contacts in memory"
-    walked, batch = np.zeros_like(walls.load), np.zeros_like(walls.load)
+    assert walls.arbiters is not None, "checked at build: the walls read the space's contacts in memory"
+    swept, batch = np.zeros_like(walls.load), np.zeros_like(walls.load)
     compared = 0
     for step in range(40, 800, 40):  # the bed in flight, landing and pressed: contacts made, kept and broken
         experiment.advance_to(step)
         for vertical in (False, True):
-            walked_contact_loads(walls.addresses, walls._arbiter_layout, world.physics_dt, walked, vertical)
+            walls.swept_loads(world.physics_dt, swept, vertical)
             walls._batch_loads(world.space, world.physics_dt, batch, vertical)
-            assert np.array_equal(walked, batch), (step, vertical)
+            assert np.array_equal(swept, batch), (step, vertical)
             compared += int(batch.any())
     assert compared > 10, "most of the steps compared had contacts"
 

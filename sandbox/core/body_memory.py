@@ -100,19 +100,20 @@ def direct_access(space: pymunk.Space, ids: np.ndarray) -> np.ndarray | None:
     return addresses
 
 
-# The contacts, walked from each body (sandbox/core/wall_friction.py): cpBody's arbiterList (upstream's layout,
-# checked through userData and space at the offsets before it: body_links_hold) and cpArbiter's and cpContact's
-# fields at the offsets pymunk's own cffi declarations give (``ffi.offsetof``), in bytes
-_BODY_USER_DATA, _BODY_SPACE, BODY_ARBITER_LIST = 184, 216, 232
+# The step's contacts (sandbox/core/wall_friction.py), read from the space's own list of them: cpSpace is opaque to
+# pymunk's cffi, so its ``arbiters`` (a cpArray of the arbiters of the last step) is at upstream's offset in
+# Munk2D's chipmunk_structs.h, checked through the settings stored before it (space_arbiters); cpArray's,
+# cpArbiter's and cpContact's fields are at the offsets pymunk's own cffi declarations give (``ffi.offsetof``)
+_SPACE_ITERATIONS, _SPACE_GRAVITY, _SPACE_DAMPING, _SPACE_SLOP, _SPACE_BIAS, _SPACE_ARBITERS = 0, 8, 24, 48, 56, 160
 
 
 def arbiter_layout() -> np.ndarray:
-    """[body_a, thread_a.next, thread_b.next, count, contacts, n, state, sizeof(cpContact), jnAcc, jtAcc, the
+    """[body_a, body_b, cpArray.num, cpArray.arr, count, contacts, n, state, sizeof(cpContact), jnAcc, jtAcc, the
     state from which an arbiter has no contacts (CP_ARBITER_STATE_CACHED)], bytes."""
-    arbiter, contact = ffi.typeof("cpArbiter"), ffi.typeof("struct cpContact")
+    arbiter, contact, array = ffi.typeof("cpArbiter"), ffi.typeof("struct cpContact"), ffi.typeof("cpArray")
     cached = {name: value for value, name in ffi.typeof("enum cpArbiterState").elements.items()}
-    return np.array([ffi.offsetof(arbiter, "body_a"), ffi.offsetof(arbiter, "thread_a"),
-                     ffi.offsetof(arbiter, "thread_b"), ffi.offsetof(arbiter, "count"),
+    return np.array([ffi.offsetof(arbiter, "body_a"), ffi.offsetof(arbiter, "body_b"), ffi.offsetof(array, "num"),
+                     ffi.offsetof(array, "arr"), ffi.offsetof(arbiter, "count"),
                      ffi.offsetof(arbiter, "contacts"), ffi.offsetof(arbiter, "n"), ffi.offsetof(arbiter, "state"),
                      ffi.sizeof(contact), ffi.offsetof(contact, "jnAcc"), ffi.offsetof(contact, "jtAcc"),
                      cached["CP_ARBITER_STATE_CACHED"]], dtype=np.int64)
@@ -136,12 +137,16 @@ def int32_at(address, offset):
     return carray(_as_int32s(address + np.uint64(offset)), (1,))[0]
 
 
-def body_links_hold(space: pymunk.Space, ids: np.ndarray, addresses: np.ndarray) -> bool:
-    """Whether every row's cpBody holds its pymunk handle (userData) and its space at upstream's offsets: then the
-    arbiterList just after them is where upstream's layout puts it."""
-    space_address = np.uint64(int(ffi.cast("uintptr_t", space._space)))
-    for body_id, address in zip(ids, addresses):
-        words = np.frombuffer(ffi.buffer(ffi.cast("char *", int(address)), BODY_ARBITER_LIST + 8), dtype=np.uint64)
-        if words[_BODY_USER_DATA // 8] != body_id or words[_BODY_SPACE // 8] != space_address:
-            return False
-    return True
+def space_arbiters(space: pymunk.Space) -> int | None:
+    """The address of the space's cpArray of the last step's arbiters, or ``None`` when upstream's cpSpace layout does
+    not hold for this pymunk: the iterations, gravity, damping, collision slop and bias stored before it must be at
+    their offsets. (What is read through it is checked against pymunk.batch by its user: the walls.)"""
+    address = int(ffi.cast("uintptr_t", space._space))
+    head = np.frombuffer(ffi.buffer(ffi.cast("char *", address), _SPACE_ARBITERS + 8), dtype=np.uint8)
+    doubles = head[:_SPACE_ARBITERS].view(np.float64)
+    stored = (int(head[:4].view(np.int32)[0]), doubles[_SPACE_GRAVITY // 8], doubles[_SPACE_GRAVITY // 8 + 1],
+              doubles[_SPACE_DAMPING // 8], doubles[_SPACE_SLOP // 8], doubles[_SPACE_BIAS // 8])
+    if stored != (space.iterations, *space.gravity, space.damping, space.collision_slop, space.collision_bias):
+        return None
+    arbiters = int(head[_SPACE_ARBITERS:].view(np.uint64)[0])
+    return arbiters or None

@@ -122,11 +122,9 @@ def _split(f, n):
 
 
 @njit(cache=True, inline="always")
-def _deposit(grid, fx, fy, value):
-    """Cloud-in-cell: add value to the four nodes around (fx, fy) (node units, clipped)."""
+def _deposit_at(grid, i, tx, j, ty, value):
+    """Cloud-in-cell: add value to the four nodes around the split point (i + tx, j + ty) (see :func:`_split`)."""
     ny, nx = grid.shape
-    i, tx = _split(fx, nx)
-    j, ty = _split(fy, ny)
     i1 = min(i + 1, nx - 1)
     j1 = min(j + 1, ny - 1)
     grid[j, i] += value * (1 - tx) * (1 - ty)
@@ -136,66 +134,18 @@ def _deposit(grid, fx, fy, value):
 
 
 @njit(cache=True, inline="always")
-def _interp(grid, fx, fy):
+def _deposit(grid, fx, fy, value):
+    """Cloud-in-cell: add value to the four nodes around (fx, fy) (node units, clipped)."""
     ny, nx = grid.shape
     i, tx = _split(fx, nx)
     j, ty = _split(fy, ny)
-    i1 = min(i + 1, nx - 1)
-    j1 = min(j + 1, ny - 1)
-    return ((1 - tx) * (1 - ty) * grid[j, i] + tx * (1 - ty) * grid[j, i1]
-            + (1 - tx) * ty * grid[j1, i] + tx * ty * grid[j1, i1])
-
-
-@njit(cache=True, fastmath=True)
-def cholesky_banded(band, n, bw):
-    """In-place LLᵀ of an SPD band matrix stored row-wise as band[c, bw − (c − m)] = A[c, m] for
-    c − bw ≤ m ≤ c (the diagonal in column bw), so each row's band is contiguous and the inner
-    products vectorise. Returns False if the matrix is not positive definite."""
-    for c in range(n):
-        m0 = max(0, c - bw)
-        for j in range(m0, c):
-            s = band[c, j - c + bw]
-            oc = m0 - c + bw
-            oj = m0 - j + bw
-            for t in range(j - m0):
-                s -= band[c, oc + t] * band[j, oj + t]
-            band[c, j - c + bw] = s / band[j, bw]
-        s = band[c, bw]
-        for t in range(m0 - c + bw, bw):
-            s -= band[c, t] * band[c, t]
-        if not s > 0.0:
-            return False
-        band[c, bw] = math.sqrt(s)
-    return True
-
-
-@njit(cache=True, fastmath=True)
-def solve_banded(band, n, bw, rhs):
-    """Solve LLᵀ x = rhs in place for each row of rhs (shape (m, n)), L from :func:`cholesky_banded`."""
-    for q in range(rhs.shape[0]):
-        x = rhs[q]
-        for c in range(n):
-            m0 = max(0, c - bw)
-            s = x[c]
-            o = m0 - c + bw
-            for t in range(c - m0):
-                s -= band[c, o + t] * x[m0 + t]
-            x[c] = s / band[c, bw]
-        for c in range(n - 1, -1, -1):
-            x[c] /= band[c, bw]
-            xc = x[c]
-            m0 = max(0, c - bw)
-            o = m0 - c + bw
-            for t in range(c - m0):
-                x[m0 + t] -= band[c, o + t] * xc
+    _deposit_at(grid, i, tx, j, ty, value)
 
 
 @njit(cache=True, inline="always")
-def _deposit2(grid_a, grid_b, fx, fy, value_a, value_b):
-    """:func:`_deposit` of two values at the same point into two grids of the same shape."""
+def _deposit2_at(grid_a, grid_b, i, tx, j, ty, value_a, value_b):
+    """:func:`_deposit_at` of two values at the same point into two grids of the same shape."""
     ny, nx = grid_a.shape
-    i, tx = _split(fx, nx)
-    j, ty = _split(fy, ny)
     i1 = min(i + 1, nx - 1)
     j1 = min(j + 1, ny - 1)
     w00, w01, w10, w11 = (1 - tx) * (1 - ty), tx * (1 - ty), (1 - tx) * ty, tx * ty
@@ -209,12 +159,116 @@ def _deposit2(grid_a, grid_b, fx, fy, value_a, value_b):
     grid_b[j1, i1] += value_b * w11
 
 
+@njit(cache=True, inline="always")
+def _deposit2(grid_a, grid_b, fx, fy, value_a, value_b):
+    ny, nx = grid_a.shape
+    i, tx = _split(fx, nx)
+    j, ty = _split(fy, ny)
+    _deposit2_at(grid_a, grid_b, i, tx, j, ty, value_a, value_b)
+
+
+@njit(cache=True, inline="always")
+def _interp_at(grid, i, tx, j, ty):
+    ny, nx = grid.shape
+    i1 = min(i + 1, nx - 1)
+    j1 = min(j + 1, ny - 1)
+    return ((1 - tx) * (1 - ty) * grid[j, i] + tx * (1 - ty) * grid[j, i1]
+            + (1 - tx) * ty * grid[j1, i] + tx * ty * grid[j1, i1])
+
+
+@njit(cache=True, inline="always")
+def _interp(grid, fx, fy):
+    ny, nx = grid.shape
+    i, tx = _split(fx, nx)
+    j, ty = _split(fy, ny)
+    return _interp_at(grid, i, tx, j, ty)
+
+
+@njit(cache=True, fastmath=True)
+def cholesky_banded(band, n, bw):
+    """In-place LLᵀ of an SPD band matrix stored by columns as band[c, i] = A[c + i, c] for 0 ≤ i ≤ bw (the
+    diagonal in column 0; LAPACK's lower band storage, transposed so that each column of the matrix is a
+    contiguous row). Right-looking: each column is scaled, then its outer product leaves the trailing band, a
+    contiguous update of each later column (2.5× the left-looking dot products at the field's bw ≈ 15).
+    Returns False if the matrix is not positive definite."""
+    for c in range(n):
+        s = band[c, 0]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        band[c, 0] = d
+        m = min(bw, n - 1 - c)
+        for i in range(1, m + 1):
+            band[c, i] /= d
+        for j in range(1, m + 1):
+            lj = band[c, j]
+            r = c + j
+            for i in range(j, m + 1):
+                band[r, i - j] -= band[c, i] * lj
+    return True
+
+
+@njit(cache=True, fastmath=True)
+def solve_banded(band, n, bw, x):
+    """Solve LLᵀ x = rhs in place (``x``: shape (n,), the rhs on entry), L from :func:`cholesky_banded`."""
+    for c in range(n):
+        xc = x[c] / band[c, 0]
+        x[c] = xc
+        m = min(bw, n - 1 - c)
+        for i in range(1, m + 1):
+            x[c + i] -= band[c, i] * xc
+    for c in range(n - 1, -1, -1):
+        s = x[c]
+        m = min(bw, n - 1 - c)
+        for i in range(1, m + 1):
+            s -= band[c, i] * x[c + i]
+        x[c] = s / band[c, 0]
+
+
+def workspace_size(nx: int, ny: int) -> int:
+    """Float64 entries of :func:`field_update`'s scratch for an nx × ny grid (:func:`_views`)."""
+    n = nx * ny
+    return 6 * n + 6 * ny * (nx + 1) + 6 * (ny + 1) * nx + n * (nx + 1)
+
+
+@njit(cache=True, inline="always")
+def _views(work, nx, ny):
+    """The scratch grids of one update, carved from one preallocated array (no allocation per step)."""
+    n, xf, yf = ny * nx, ny * (nx + 1), (ny + 1) * nx
+    phi_b = work[0:n].reshape((ny, nx))
+    cover = work[n:2 * n].reshape((ny, nx))
+    k = work[2 * n:3 * n].reshape((ny, nx))
+    store = work[3 * n:4 * n].reshape((ny, nx))
+    absolute = work[4 * n:5 * n].reshape((ny, nx))
+    rhs = work[5 * n:6 * n]
+    o = 6 * n
+    axb = work[o:o + xf].reshape((ny, nx + 1))
+    avx = work[o + xf:o + 2 * xf].reshape((ny, nx + 1))
+    ubx = work[o + 2 * xf:o + 3 * xf].reshape((ny, nx + 1))
+    cx = work[o + 3 * xf:o + 4 * xf].reshape((ny, nx + 1))
+    gx = work[o + 4 * xf:o + 5 * xf].reshape((ny, nx + 1))
+    fx_area = work[o + 5 * xf:o + 6 * xf].reshape((ny, nx + 1))
+    o += 6 * xf
+    ayb = work[o:o + yf].reshape((ny + 1, nx))
+    avy = work[o + yf:o + 2 * yf].reshape((ny + 1, nx))
+    uby = work[o + 2 * yf:o + 3 * yf].reshape((ny + 1, nx))
+    cy = work[o + 3 * yf:o + 4 * yf].reshape((ny + 1, nx))
+    gy = work[o + 4 * yf:o + 5 * yf].reshape((ny + 1, nx))
+    fy_area = work[o + 5 * yf:o + 6 * yf].reshape((ny + 1, nx))
+    o += 6 * yf
+    band = work[o:o + n * (nx + 1)].reshape((n, nx + 1))
+    return (phi_b, cover, k, store, absolute, rhs, axb, avx, ubx, cx, gx, fx_area, ayb, avy, uby, cy, gy, fy_area,
+            band)
+
+
 @njit(cache=True)
 def field_update(state, bead_rows, bead_area, intruder_row, ipx, ipy, ipt_area, radius, y_offset, v_offset,
-                 intruder_mass, p, params, force, diag):
+                 intruder_mass, p, params, force, diag, work, split_index, split_weight):
     """One gas step: deposits, implicit pressure solve, forces on every body.
 
-    ``force`` (rows, 2) is filled, ``p`` (ny, nx) advanced, ``diag`` gets :data:`DIAGNOSTICS`.
+    ``force`` (rows, 2) is filled, ``p`` (ny, nx) advanced, ``diag`` gets :data:`DIAGNOSTICS`. ``work``
+    (:func:`workspace_size`), ``split_index`` (beads, 4, int64) and ``split_weight`` (beads, 5) are scratch: each
+    bead's cloud-in-cell nodes and weights are found once and serve its deposits and its force read-back.
     """
     ny, nx = p.shape
     n = nx * ny
@@ -225,47 +279,56 @@ def field_update(state, bead_rows, bead_area, intruder_row, ipx, ipy, ipt_area, 
     height = ny * h
     cell_area = h * h
     amin = REGULARISING_AREA * phi0 * cell_area
+    (phi_b, cover, k, store, absolute, rhs, axb, avx, ubx, cx, gx, fx_area, ayb, avy, uby, cy, gy, fy_area,
+     band) = _views(work, nx, ny)
+    phi_b[:] = 0.0
+    cover[:] = 0.0
+    axb[:] = 0.0
+    avx[:] = 0.0
+    ayb[:] = 0.0
+    avy[:] = 0.0
+    band[:] = 0.0
 
-    # ---- the medium around the intruder: beads within ANNULUS_RADIUS·R of its centre
+    # ---- one pass over the beads: the medium around the intruder (beads within ANNULUS_RADIUS·R of its
+    # centre) and the deposits at the beads' centres. Each grid is staggered (cells, x faces, y faces), so a
+    # bead has four distinct splits, kept for the force read-back.
     xi = state[intruder_row, 0]
     yi = state[intruder_row, 1] - y_offset
     vxi = state[intruder_row, 2]
     vyi = state[intruder_row, 3] - v_offset
     reach2 = (ANNULUS_RADIUS * radius) ** 2
     ann_area = ann_vx = ann_vy = 0.0
-    for b in range(bead_rows.size):
-        r = bead_rows[b]
-        dx = state[r, 0] - xi
-        dy = state[r, 1] - y_offset - yi
-        if dx * dx + dy * dy < reach2:
-            ann_area += bead_area[b]
-            ann_vx += bead_area[b] * state[r, 2]
-            ann_vy += bead_area[b] * (state[r, 3] - v_offset)
-    if ann_area > 0.0:
-        ux, uy = ann_vx / ann_area, ann_vy / ann_area
-    else:
-        ux, uy = vxi, vyi
-    # ---- deposits: beads at their centres, the ghost at equal-area points
-    phi_b = np.zeros((ny, nx))
-    axb = np.zeros((ny, nx + 1))
-    avx = np.zeros((ny, nx + 1))
-    ayb = np.zeros((ny + 1, nx))
-    avy = np.zeros((ny + 1, nx))
     grid_area = 0.0
     for b in range(bead_rows.size):
         r = bead_rows[b]
         x = state[r, 0]
         y = state[r, 1] - y_offset
+        a = bead_area[b]
+        dx = x - xi
+        dy = y - yi
+        if dx * dx + dy * dy < reach2:
+            ann_area += a
+            ann_vx += a * state[r, 2]
+            ann_vy += a * (state[r, 3] - v_offset)
+        split_weight[b, 4] = y
         if y > height:
             continue
-        a = bead_area[b]
         grid_area += a
-        _deposit(phi_b, x / h - 0.5, y / h - 0.5, a / cell_area)
-        _deposit2(axb, avx, x / h, y / h - 0.5, a, a * state[r, 2])
-        _deposit2(ayb, avy, x / h - 0.5, y / h, a, a * (state[r, 3] - v_offset))
+        i0, tx0 = _split(x / h - 0.5, nx)  # cell centres and y faces
+        i1, tx1 = _split(x / h, nx + 1)  # x faces
+        j0, ty0 = _split(y / h - 0.5, ny)  # cell centres and x faces
+        j1, ty1 = _split(y / h, ny + 1)  # y faces
+        split_index[b, 0], split_index[b, 1], split_index[b, 2], split_index[b, 3] = i0, i1, j0, j1
+        split_weight[b, 0], split_weight[b, 1], split_weight[b, 2], split_weight[b, 3] = tx0, tx1, ty0, ty1
+        _deposit_at(phi_b, i0, tx0, j0, ty0, a / cell_area)
+        _deposit2_at(axb, avx, i1, tx1, j0, ty0, a, a * state[r, 2])
+        _deposit2_at(ayb, avy, i0, tx0, j1, ty1, a, a * (state[r, 3] - v_offset))
+    if ann_area > 0.0:
+        ux, uy = ann_vx / ann_area, ann_vy / ann_area
+    else:
+        ux, uy = vxi, vyi
     # the ghost fills the intruder's area with the medium around it (so the grid sees no intruder) and
     # moves with it: its solid fraction is the beads' share of the free area of the cells within 2R
-    cover = np.zeros((ny, nx))
     for q in range(ipx.size):
         y = yi + ipy[q]
         if y <= height:
@@ -290,20 +353,16 @@ def field_update(state, bead_rows, bead_area, intruder_row, ipx, ipy, ipt_area, 
         _deposit2(ayb, avy, x / h - 0.5, y / h, ghost_area, ghost_area * uy)
 
     # ---- porosity, permeability and storage per cell
-    k = np.empty((ny, nx))
-    store = np.empty((ny, nx))
-    absolute = np.empty((ny, nx))  # P = P0 + p of the last step, kept positive
     for j in range(ny):
         for i in range(nx):
-            absolute[j, i] = max(p0 + p[j, i], 0.05 * p0)
+            absolute[j, i] = max(p0 + p[j, i], 0.05 * p0)  # P = P0 + p of the last step, kept positive
             eps = 1.0 - (1.0 - eps0) * phi_b[j, i] / phi0
             eps = min(max(eps, MIN_POROSITY), MAX_POROSITY)
             k[j, i] = max(k_scale * eps**3 / (1.0 - eps) ** 2, k_floor)
             store[j, i] = compressible * eps / (p0 * dt)
 
-    # ---- face velocities and conductances; the implicit term: the velocity the gas gives the face's solids
-    ubx = np.zeros((ny, nx + 1))
-    cx = np.zeros((ny, nx + 1))
+    # ---- face velocities and conductances; the implicit term: the velocity the gas gives the face's solids.
+    # The walls' and the floor's faces (ubx, cx at i = 0, nx; uby, cy at j = 0) are never written: zero.
     for j in range(ny):
         for i in range(1, nx):
             area = axb[j, i]
@@ -313,8 +372,6 @@ def field_update(state, bead_rows, bead_area, intruder_row, ipx, ipy, ipt_area, 
             kl, kr = k[j, i - 1], k[j, i]
             gas = 0.5 * (absolute[j, i - 1] + absolute[j, i]) / p0  # P/P0 on the face (full-pressure form)
             cx[j, i] = gas * (2 * kl * kr / (kl + kr) / mu + implicit) / cell_area
-    uby = np.zeros((ny + 1, nx))
-    cy = np.zeros((ny + 1, nx))
     for j in range(1, ny + 1):
         for i in range(nx):
             area = ayb[j, i]
@@ -329,60 +386,42 @@ def field_update(state, bead_rows, bead_area, intruder_row, ipx, ipy, ipt_area, 
                 gas = 0.5 * (absolute[j - 1, i] + p0) / p0
                 cy[j, i] = gas * (2 * k[j - 1, i] / mu + implicit) / cell_area
 
-    # ---- the banded system (row-wise band, diagonal in column bw) and its solve
+    # ---- the banded system (by columns: band[c, i] = A[c + i, c]) and its solve
     bw = nx
-    band = np.zeros((n, bw + 1))
-    rhs = np.zeros((1, n))
     for j in range(ny):
         for i in range(nx):
             c = j * nx + i
-            band[c, bw] = store[j, i] + cx[j, i] + cx[j, i + 1] + cy[j, i] + cy[j + 1, i]
-            if i >= 1:
-                band[c, bw - 1] = -cx[j, i]
-            if j >= 1:
-                band[c, 0] = -cy[j, i]
+            band[c, 0] = store[j, i] + cx[j, i] + cx[j, i + 1] + cy[j, i] + cy[j + 1, i]
+            if i + 1 < nx:
+                band[c, 1] = -cx[j, i + 1]
+            if j + 1 < ny:
+                band[c, bw] = -cy[j + 1, i]
             divergence = (ubx[j, i + 1] - ubx[j, i] + uby[j + 1, i] - uby[j, i]) / h
-            rhs[0, c] = store[j, i] * p[j, i] - absolute[j, i] / p0 * divergence
+            rhs[c] = store[j, i] * p[j, i] - absolute[j, i] / p0 * divergence
     if not cholesky_banded(band, n, bw):
         diag[:] = np.nan
         return
     solve_banded(band, n, bw, rhs)
     for j in range(ny):
         for i in range(nx):
-            p[j, i] = rhs[0, j * nx + i]
+            p[j, i] = rhs[j * nx + i]
 
     # ---- forces: each face's mixture force −∇p·V_face shared by the solid area deposited on it, read back
     # with the deposit's own weights, so the solids get exactly the total (momentum balances)
-    gx = np.zeros((ny, nx + 1))  # ∂p/∂x on the x faces (0 on the walls: no flux)
-    gy = np.zeros((ny + 1, nx))  # ∂p/∂y on the y faces (0 on the floor)
-    fx_area = np.zeros((ny, nx + 1))
-    fy_area = np.zeros((ny + 1, nx))
+    # gx = ∂p/∂x on the x faces (0 on the walls: no flux), gy = ∂p/∂y on the y faces (0 on the floor)
     volume_face = cell_area * depth
     for j in range(ny):
         for i in range(1, nx):
             gx[j, i] = (p[j, i] - p[j, i - 1]) / h
-            if axb[j, i] > 0.0:
-                fx_area[j, i] = -gx[j, i] * volume_face / axb[j, i]
+            fx_area[j, i] = -gx[j, i] * volume_face / axb[j, i] if axb[j, i] > 0.0 else 0.0
     for j in range(1, ny + 1):
         for i in range(nx):
             if j < ny:
                 gy[j, i] = (p[j, i] - p[j - 1, i]) / h
-                if ayb[j, i] > 0.0:
-                    fy_area[j, i] = -gy[j, i] * volume_face / ayb[j, i]
+                fy_area[j, i] = -gy[j, i] * volume_face / ayb[j, i] if ayb[j, i] > 0.0 else 0.0
             else:  # the top face: gradient over half a cell, half a control volume
                 gy[j, i] = -p[j - 1, i] / (0.5 * h)
-                if ayb[j, i] > 0.0:
-                    fy_area[j, i] = -gy[j, i] * 0.5 * volume_face / ayb[j, i]
-    force[:, :] = 0.0
-    for b in range(bead_rows.size):
-        r = bead_rows[b]
-        x = state[r, 0]
-        y = state[r, 1] - y_offset
-        if y > height:
-            continue
-        a = bead_area[b]
-        force[r, 0] = a * _interp(fx_area, x / h, y / h - 0.5)
-        force[r, 1] = a * _interp(fy_area, x / h - 0.5, y / h)
+                fy_area[j, i] = -gy[j, i] * 0.5 * volume_face / ayb[j, i] if ayb[j, i] > 0.0 else 0.0
 
     # ---- the intruder: equation (2) with the far-field gradient and the medium where it is
     ghost_x = ghost_y = grad_x = grad_y = k_sum = 0.0
@@ -419,19 +458,31 @@ def field_update(state, bead_rows, bead_area, intruder_row, ipx, ipy, ipt_area, 
             drag_y = scale * (vyi - uy + dt * push_y / intruder_mass)
         fix = push_x - drag_x
         fiy = push_y - drag_y
-    force[intruder_row, 0] = fix
-    force[intruder_row, 1] = fiy
     # the ghost's share and the intruder's force differ; the difference is the reaction to the intruder's
     # dipole, which reaches the box's walls and floor (its net force on any annulus around the intruder
     # is zero), so it is spread over every bead in the grid by volume: momentum balances, no local kick
+    dfx = dfy = 0.0
     if grid_area > 0.0:
         dfx = (fix - ghost_x) / grid_area
         dfy = (fiy - ghost_y) / grid_area
-        for b in range(bead_rows.size):
-            r = bead_rows[b]
-            if state[r, 1] - y_offset <= height:
-                force[r, 0] -= dfx * bead_area[b]
-                force[r, 1] -= dfy * bead_area[b]
+    force[:, :] = 0.0
+    for b in range(bead_rows.size):
+        y = split_weight[b, 4]
+        if y > height:
+            continue
+        r = bead_rows[b]
+        a = bead_area[b]
+        i0, i1, j0, j1 = split_index[b, 0], split_index[b, 1], split_index[b, 2], split_index[b, 3]
+        tx0, tx1, ty0, ty1 = split_weight[b, 0], split_weight[b, 1], split_weight[b, 2], split_weight[b, 3]
+        fbx = a * _interp_at(fx_area, i1, tx1, j0, ty0)
+        fby = a * _interp_at(fy_area, i0, tx0, j1, ty1)
+        if y <= height:  # not NaN
+            fbx -= dfx * a
+            fby -= dfy * a
+        force[r, 0] = fbx
+        force[r, 1] = fby
+    force[intruder_row, 0] = fix
+    force[intruder_row, 1] = fiy
 
     total_x = total_y = 0.0
     for r in range(force.shape[0]):
@@ -507,6 +558,9 @@ class GasField(ForceModel):
         self.ipy = rr * np.sin(theta)
         self.ipt_area = math.pi * intruder_radius_m**2 / INTRUDER_POINTS
         self.force = np.zeros((batch_rows, 2))
+        self._work = np.zeros(workspace_size(self.nx, self.ny))
+        self._split_index = np.zeros((self.bead_rows.size, 4), dtype=np.int64)
+        self._split_weight = np.zeros((self.bead_rows.size, 5))
         self._force_buffer = pymunk.batch.Buffer()
         self._force_buffer.set_float_buf(self.force.reshape(-1))
         self.diagnostics = np.zeros(len(DIAGNOSTICS))
@@ -527,7 +581,7 @@ class GasField(ForceModel):
     def _update(self, state, y_offset: float, v_offset: float, intruder_mass: float, force: np.ndarray) -> None:
         field_update(state, self.bead_rows, self.bead_area, self.intruder_row, self.ipx, self.ipy, self.ipt_area,
                      self.radius, y_offset, v_offset, intruder_mass, self.p, self.params, force,
-                     self.diagnostics)
+                     self.diagnostics, self._work, self._split_index, self._split_weight)
         self.updates += 1
         peak = self.diagnostics[1]
         if not math.isfinite(peak) or peak > self.max_abs_pressure_pa:

@@ -23,9 +23,10 @@ vertical share, smoothed into the local stress, and scaled or capped by Janssen'
 contacts (a bed in flight) feels none.
 
 ``box.front_back_friction`` is the product μ_w K (0, the default, is a pure 2D bed and costs nothing).
-Cost: the contacts read by walking each body's list in pymunk's memory (:mod:`~sandbox.core.body_memory`,
-where checked to give pymunk.batch's loads to the bit; else one ``pymunk.batch`` arbiter read, ~80 µs for the
-shipped bed's ~1200 contacts) and one compiled call per physics step (``sandbox bench step-cost``).
+Cost: the contacts read from the space's own list of the step's arbiters in pymunk's memory
+(:mod:`~sandbox.core.body_memory`, where checked to give pymunk.batch's loads to the bit; else one ``pymunk.batch``
+arbiter read, ~80 µs for the shipped bed's ~1200 contacts), all in one compiled call per physics step
+(``sandbox bench step-cost``).
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ import pymunk
 import pymunk.batch
 from numba import njit
 
-from .body_memory import BODY_ARBITER_LIST, arbiter_layout, body_links_hold, double_at, int32_at, word_at
+from .body_memory import arbiter_layout, double_at, int32_at, space_arbiters, word_at
 from .pipeline import ForceModel, StepState
 
 _ARBITER_FIELDS = (pymunk.batch.ArbiterFields.BODY_A_ID | pymunk.batch.ArbiterFields.BODY_B_ID
@@ -111,35 +112,42 @@ def _fixed_load(ix, iy, dt, vertical):
 
 
 @njit(cache=True)
-def walked_contact_loads(addresses, layout, dt, load, vertical=False):
-    """:func:`contact_loads` from each row's own list of contacts in pymunk's memory (``addresses``: the rows'
-    cpBody pointers; ``layout``: :func:`~sandbox.core.body_memory.arbiter_layout`), not through pymunk.batch.
+def swept_contact_loads(arbiters, layout, keys, rows, bits, dt, load, vertical=False):
+    """:func:`contact_loads` read from the space's own list of the last step's arbiters in pymunk's memory
+    (``arbiters``: the address of cpSpace's cpArray of them, :func:`~sandbox.core.body_memory.space_arbiters`;
+    ``layout``: :func:`~sandbox.core.body_memory.arbiter_layout`; ``keys``/``rows``/``bits``: the table body
+    address → row), not through pymunk.batch, which copies every contact out through a callback.
 
     Each arbiter's total impulse is summed over its contacts as ``cpArbiterTotalImpulse`` sums it (its sign aside:
-    the load takes the magnitude, or the square of the vertical part), so every row's load is the batch one to the
-    bit; a row sums its own contacts, where the batch form adds each contact to both of its rows.
+    the load takes the magnitude, or the square of the vertical part) and added to both of its rows in fixed
+    point, so every row's load is the batch one to the bit. One pass over the step's arbiters in the solver's
+    own order (each arbiter once, its contacts contiguous in the step's contact buffer), where walking each body's
+    list of them visits every arbiter twice through pointer chains: 2-3x faster on the shipped bed.
     """
-    for r in range(addresses.shape[0]):
-        body = addresses[r]
-        total = np.int64(0)
-        arbiter = word_at(body, BODY_ARBITER_LIST)
-        while arbiter != 0:
-            count = int32_at(arbiter, layout[3]) if int32_at(arbiter, layout[6]) < layout[10] else 0
-            contacts = word_at(arbiter, layout[4])
-            nx = double_at(arbiter, layout[5])
-            ny = double_at(arbiter, layout[5] + 8)
-            sx = 0.0
-            sy = 0.0
-            for i in range(count):
-                contact = contacts + np.uint64(i * layout[7])
-                jn = double_at(contact, layout[8])
-                jt = double_at(contact, layout[9])
-                sx = sx + (nx * jn - ny * jt)
-                sy = sy + (nx * jt + ny * jn)
-            total += _fixed_load(sx, sy, dt, vertical)
-            # the body's next contact: along the thread of the side it is on
-            arbiter = word_at(arbiter, layout[1] if word_at(arbiter, layout[0]) == body else layout[2])
-        load[r] = total
+    load[:] = 0
+    count_arbiters = int32_at(arbiters, layout[2])
+    array = word_at(arbiters, layout[3])
+    for k in range(count_arbiters):
+        arbiter = word_at(array, k * 8)
+        count = int32_at(arbiter, layout[4]) if int32_at(arbiter, layout[7]) < layout[11] else 0
+        if count == 0:
+            continue
+        contacts = word_at(arbiter, layout[5])
+        nx = double_at(arbiter, layout[6])
+        ny = double_at(arbiter, layout[6] + 8)
+        sx = 0.0
+        sy = 0.0
+        for i in range(count):
+            contact = contacts + np.uint64(i * layout[8])
+            jn = double_at(contact, layout[9])
+            jt = double_at(contact, layout[10])
+            sx = sx + (nx * jn - ny * jt)
+            sy = sy + (nx * jt + ny * jn)
+        f = _fixed_load(sx, sy, dt, vertical)
+        for side in range(2):
+            row = _row_of(word_at(arbiter, layout[side]), keys, rows, bits)
+            if row >= 0:
+                load[row] += f
 
 
 @njit(cache=True)
@@ -169,38 +177,42 @@ def janssen_factor(depth, screening_length):
 LOAD_CONTACTS, LOAD_JANSSEN_SCALED, LOAD_JANSSEN_CAPPED = 0, 1, 2
 
 
+def stress_grid_shape(width: float, height: float, cell: float) -> tuple[int, int]:
+    """(rows, columns) of :func:`smooth_loads`' scratch grids: the box in cells of side ``cell``, one cell of margin."""
+    return max(1, int(height / cell) + 1) + 2, max(1, int(width / cell) + 1) + 2
+
+
 @njit(cache=True)
-def smooth_loads(load, state, bead_rows, bead_radii, y0, width, height, cell, out):
+def smooth_loads(load, state, bead_rows, bead_radii, y0, cell, stress, area, cells, out):
     """The beads' contact loads smoothed into a local stress (into ``out``, int64 like ``load``, bead rows only).
 
     A bead's own load swings with the force chain it happens to sit in (weak beads beside strong ones); a wall
     presses on the grains with the packing's local stress. Each bead's load over its diameter (∝ its stress) is
     averaged, area-weighted, over the 3 × 3 cells of side ``cell`` around it, and multiplied by its diameter again.
-    ``y0``: the floor's height in the state's frame (the box's, in the lab frame).
+    ``y0``: the floor's height in the state's frame (the box's, in the lab frame). ``stress``, ``area``: zeroed
+    scratch grids of :func:`stress_grid_shape`, left zeroed; ``cells``: int64 scratch (beads, 2).
     """
-    nx = max(1, int(width / cell) + 1)
-    ny = max(1, int(height / cell) + 1)
-    stress = np.zeros((ny + 2, nx + 2))
-    area = np.zeros((ny + 2, nx + 2))
-    cx = np.empty(bead_rows.shape[0], dtype=np.int64)
-    cy = np.empty(bead_rows.shape[0], dtype=np.int64)
+    ny, nx = stress.shape[0] - 2, stress.shape[1] - 2
     for j in range(bead_rows.shape[0]):
         r = bead_rows[j]
         i = min(max(int(state[r, 0] / cell), 0), nx - 1) + 1
         k = min(max(int((state[r, 1] - y0) / cell), 0), ny - 1) + 1
-        cx[j] = i
-        cy[j] = k
+        cells[j, 0] = i
+        cells[j, 1] = k
         d = 2.0 * bead_radii[j]
         stress[k, i] += load[r] / d * d * d
         area[k, i] += d * d
     for j in range(bead_rows.shape[0]):
         s = 0.0
         a = 0.0
-        for k in range(cy[j] - 1, cy[j] + 2):
-            for i in range(cx[j] - 1, cx[j] + 2):
+        for k in range(cells[j, 1] - 1, cells[j, 1] + 2):
+            for i in range(cells[j, 0] - 1, cells[j, 0] + 2):
                 s += stress[k, i]
                 a += area[k, i]
         out[bead_rows[j]] = np.int64(s / a * 2.0 * bead_radii[j]) if a > 0.0 else 0
+    for j in range(bead_rows.shape[0]):  # only the cells written: cheaper than zeroing the whole grid
+        stress[cells[j, 1], cells[j, 0]] = 0.0
+        area[cells[j, 1], cells[j, 0]] = 0.0
 
 
 @njit(cache=True)
@@ -252,6 +264,34 @@ def add_wall_friction(bodies, impulses, keys, rows, bits, coefficient, mass, sta
     add_wall_forces(load, coefficient, mass, state, box_vy, 0.0, dt, False, 0.0, 1.0, LOAD_CONTACTS, load, force)
 
 
+@njit(cache=True)
+def finish_wall_step(contact_load, smoothed, state, bead_rows, bead_radii, intruder_row, box_y, cell, stress, area,
+                     cells, columns, width, coefficient, mass, box_vy, g_eff, dt, static, screening_length, load_mode,
+                     janssen_load, load, force):
+    """From each row's ``contact_load`` to the friction added to ``force``: the load the walls press with (smoothed
+    into the local stress where ``smoothed``, the intruder keeping its own, into ``load``), the bed's surface where
+    Janssen's law needs it, and :func:`add_wall_forces`. One compiled call for the model's whole step."""
+    if smoothed:
+        smooth_loads(contact_load, state, bead_rows, bead_radii, box_y, cell, stress, area, cells, load)
+        load[intruder_row] = contact_load[intruder_row]
+    else:
+        load[:] = contact_load
+    surface = bed_surface(state, bead_rows, bead_radii, 0.0, width, columns) if load_mode != LOAD_CONTACTS else 0.0
+    add_wall_forces(load, coefficient, mass, state, box_vy, g_eff, dt, static, surface, screening_length, load_mode,
+                    janssen_load, force)
+
+
+@njit(cache=True)
+def wall_step(arbiters, layout, keys, rows, bits, vertical, contact_load, smoothed, state, bead_rows, bead_radii,
+              intruder_row, box_y, cell, stress, area, cells, columns, width, coefficient, mass, box_vy, g_eff, dt,
+              static, screening_length, load_mode, janssen_load, load, force):
+    """:func:`swept_contact_loads` then :func:`finish_wall_step`: the walls' step in one call, from pymunk's memory."""
+    swept_contact_loads(arbiters, layout, keys, rows, bits, dt, contact_load, vertical)
+    finish_wall_step(contact_load, smoothed, state, bead_rows, bead_radii, intruder_row, box_y, cell, stress, area,
+                     cells, columns, width, coefficient, mass, box_vy, g_eff, dt, static, screening_length, load_mode,
+                     janssen_load, load, force)
+
+
 class WallFriction(ForceModel):
     """The front/back wall friction of one world: the step pipeline's force model (:meth:`apply_step`, after the
     gas, from the bodies' state and the last step's contacts). :meth:`add` and :meth:`push_own` run it by hand,
@@ -273,8 +313,8 @@ class WallFriction(ForceModel):
         height (the bed's surface when ``janssen`` is not ``"none"``, the stress grid of ``load="stress"``);
         ``layer_depth_m``, ``bead_density_kg_m3``: the disc layer's thickness and the beads' density (the Janssen
         column's load of ``janssen="cap"``); ``addresses``: the rows' cpBody pointers when the step pipeline reads
-        the bodies' memory (:mod:`~sandbox.core.body_memory`): then the contacts are walked from each body where
-        that is checked to give pymunk.batch's loads (:meth:`_walk_checked`)."""
+        the bodies' memory (:mod:`~sandbox.core.body_memory`): then the contacts are read from the space's own list
+        of them where that is checked to give pymunk.batch's loads (:meth:`_sweep_checked`)."""
         self.space = space
         self.static = bool(static)
         self.vertical = load in ("vertical", "stress")
@@ -298,7 +338,6 @@ class WallFriction(ForceModel):
         self.mass[rows] = masses
         self.intruder_row = intruder_row
         self.load = np.zeros(batch_rows, dtype=np.int64)
-        self.smoothed_load = np.zeros(batch_rows, dtype=np.int64)
         self.load_mode = {"scaled": LOAD_JANSSEN_SCALED, "cap": LOAD_JANSSEN_CAPPED}.get(janssen, LOAD_CONTACTS)
         # a Janssen column's contact load on a body of diameter d per unit apparent gravity at saturation: the mean
         # stress ρ_b g λ over the body's share of it, π d σ/φ (φ cancels: ρ_b = φ ρ_s), times the layer's depth
@@ -309,22 +348,36 @@ class WallFriction(ForceModel):
         self._buffer = pymunk.batch.Buffer()
         self._buffer.set_float_buf(self.force.reshape(-1))
         self._contacts = pymunk.batch.Buffer()
-        self.addresses = None
+        self.contact_load = np.zeros(batch_rows, dtype=np.int64)  # the contacts' own, before any smoothing
+        self._stress = np.zeros(stress_grid_shape(width_m, height_m, self.cell_m))
+        self._stress_area = np.zeros_like(self._stress)
+        self._cells = np.zeros((self.bead_rows.size, 2), dtype=np.int64)
         self._arbiter_layout = arbiter_layout()
-        if addresses is not None and space is not None and self._walk_checked(space, ids, addresses):
-            self.addresses = addresses
+        # the contacts read from the space's own list of them (pymunk's memory) where that is checked to give
+        # pymunk.batch's loads to the bit: ``arbiters`` is then the address of that list, else None (pymunk.batch)
+        self.arbiters = None
+        if addresses is not None and space is not None:
+            self.address_keys, self.address_rows = build_row_table(np.ascontiguousarray(addresses, np.uint64),
+                                                                   self.bits)
+            arbiters = space_arbiters(space)
+            if arbiters is not None and self._sweep_checked(space, arbiters):
+                self.arbiters = arbiters
 
-    def _walk_checked(self, space: pymunk.Space, ids: np.ndarray, addresses: np.ndarray) -> bool:
-        """Whether walking each body's contacts in memory gives pymunk.batch's loads to the bit, on this space's
+    def swept_loads(self, dt: float, load: np.ndarray, vertical: bool) -> None:
+        """Each row's contact load read from the space's list of arbiters (:func:`swept_contact_loads`)."""
+        swept_contact_loads(self.arbiters, self._arbiter_layout, self.address_keys, self.address_rows, self.bits, dt,
+                            load, vertical)
+
+    def _sweep_checked(self, space: pymunk.Space, arbiters: int) -> bool:
+        """Whether reading the space's arbiters in memory gives pymunk.batch's loads to the bit, on this space's
         contacts now, both the magnitude and the vertical form (there must be some: a bed at rest has them)."""
-        if not body_links_hold(space, ids, addresses):
-            return False
-        walked, batch = np.zeros_like(self.load), np.zeros_like(self.load)
+        swept, batch = np.zeros_like(self.load), np.zeros_like(self.load)
         dt = 1e-3  # any step: the same conversion on both sides
         for vertical in (False, True):
-            walked_contact_loads(addresses, self._arbiter_layout, dt, walked, vertical)
+            swept_contact_loads(arbiters, self._arbiter_layout, self.address_keys, self.address_rows, self.bits, dt,
+                                swept, vertical)
             self._batch_loads(space, dt, batch, vertical)
-            if not batch.any() or not np.array_equal(walked, batch):
+            if not batch.any() or not np.array_equal(swept, batch):
                 return False
         return True
 
@@ -346,19 +399,16 @@ class WallFriction(ForceModel):
 
     def _add(self, space: pymunk.Space, state: np.ndarray, box_vy: float, dt: float, force: np.ndarray,
              g_eff: float = 0.0, box_y: float = 0.0) -> None:
-        if self.addresses is not None and space is self.space:
-            walked_contact_loads(self.addresses, self._arbiter_layout, dt, self.load, self.vertical)
+        finish = (self.smoothed, state, self.bead_rows, self.bead_radii, self.intruder_row, float(box_y), self.cell_m,
+                  self._stress, self._stress_area, self._cells, self.columns, self.width_m, self.coefficient,
+                  self.mass, float(box_vy), float(g_eff), dt, self.static, self.screening_length_m, self.load_mode,
+                  self.janssen_load, self.load, force)
+        if self.arbiters is not None and space is self.space:
+            wall_step(self.arbiters, self._arbiter_layout, self.address_keys, self.address_rows, self.bits,
+                      self.vertical, self.contact_load, *finish)
         else:
-            self._batch_loads(space, dt, self.load, self.vertical)
-        if self.smoothed:
-            smooth_loads(self.load, state, self.bead_rows, self.bead_radii, box_y, self.width_m, self.height_m,
-                         self.cell_m, self.smoothed_load)
-            self.smoothed_load[self.intruder_row] = self.load[self.intruder_row]
-            self.load, self.smoothed_load = self.smoothed_load, self.load
-        surface = (bed_surface(state, self.bead_rows, self.bead_radii, 0.0, self.width_m, self.columns)
-                   if self.load_mode != LOAD_CONTACTS else 0.0)
-        add_wall_forces(self.load, self.coefficient, self.mass, state, float(box_vy), float(g_eff), dt, self.static,
-                        surface, self.screening_length_m, self.load_mode, self.janssen_load, force)
+            self._batch_loads(space, dt, self.contact_load, self.vertical)
+            finish_wall_step(self.contact_load, *finish)
 
     def apply_step(self, step: StepState) -> None:
         self._add(self.space, step.bodies, step.box_vy, step.dt, step.force, step.g_eff, step.box_y)

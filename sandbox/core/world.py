@@ -285,7 +285,7 @@ class World:
             return None
         from .wall_friction import WallFriction
 
-        self._use_direct_access()  # the walls walk the contacts from the bodies' addresses
+        self._use_direct_access()  # the walls read the contacts in pymunk's memory
         rows = np.append(self.bead_rows, self.intruder_row)
         radii = np.append(self.bead_radii, self.scene.intruder.radius_m)
         masses = np.array([body.mass for body in self.beads] + [self.intruder.mass])
