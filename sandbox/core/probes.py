@@ -32,6 +32,31 @@ def _area_below(level: np.ndarray, centre: np.ndarray, radius: np.ndarray) -> np
     return radius[:, None] ** 2 * (u * np.sqrt(1.0 - u * u) + np.arcsin(u) + 0.5 * math.pi)
 
 
+def _binned_area(edges: np.ndarray, centre: np.ndarray, radius: np.ndarray) -> np.ndarray:
+    """The discs' area in each slab between consecutive ``edges``, summed over the discs.
+
+    The same numbers, to the bit, as ``np.diff(_area_below(edges, centre, radius), axis=1).sum(axis=0)``, which
+    evaluates every disc at every level (a strobe of the shipped bed: 700 discs × 350 levels, ~4 ms); here each
+    disc only at the levels it spans (a disc is exactly 0 or all of its area at any other), its slabs added in
+    the discs' order as the full sum adds them.
+    """
+    slabs = edges.size - 1
+    if slabs <= 0 or centre.size == 0:
+        return np.zeros(max(slabs, 0))
+    bin_m = edges[1] - edges[0]
+    first = np.clip(np.floor((centre - radius - edges[0]) / bin_m).astype(np.intp) - 1, 0, slabs - 1)
+    span = int(np.ceil(2.0 * radius.max() / bin_m)) + 3  # slabs a disc can touch, with a slab's margin each side
+    slab = first[:, None] + np.arange(span)[None, :]
+    inside = slab < slabs
+    slab = np.minimum(slab, slabs - 1)
+    u_low = np.clip((edges[slab] - centre[:, None]) / radius[:, None], -1.0, 1.0)
+    u_high = np.clip((edges[slab + 1] - centre[:, None]) / radius[:, None], -1.0, 1.0)
+    r2 = radius[:, None] ** 2
+    area = (r2 * (u_high * np.sqrt(1.0 - u_high * u_high) + np.arcsin(u_high) + 0.5 * math.pi)
+            - r2 * (u_low * np.sqrt(1.0 - u_low * u_low) + np.arcsin(u_low) + 0.5 * math.pi))
+    return np.bincount(slab[inside], weights=area[inside], minlength=slabs)
+
+
 def solid_fraction_surface(y: np.ndarray, radii: np.ndarray, width_m: float, threshold: float,
                            intruder_y: float, intruder_radius: float, bin_m: float, window_bins: int = 5,
                            depth_m: float = 0.04) -> float:
@@ -45,7 +70,7 @@ def solid_fraction_surface(y: np.ndarray, radii: np.ndarray, width_m: float, thr
     for lower in (max(0.0, top - depth_m), 0.0):
         edges = np.arange(lower, top + bin_m, bin_m)
         reach = y + radii > lower
-        beads = np.diff(_area_below(edges, y[reach], radii[reach]), axis=1).sum(axis=0)
+        beads = _binned_area(edges, y[reach], radii[reach])
         intruder = np.diff(_area_below(edges, np.array([intruder_y]), np.array([intruder_radius]))[0])
         kernel = np.ones(window_bins)
         free = np.convolve(width_m * bin_m - intruder, kernel, "same")
