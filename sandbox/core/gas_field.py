@@ -101,6 +101,10 @@ INTRUDER_POINTS = 128
 # 2 V(−G) − (V/K) U; a sphere (3D potential flow, p = (G r + B/r²) cos θ) feels 1.5 V(−G) − (V/2K) U.
 INTRUDER_SHAPES = {"disc": (2.0, 1.0), "sphere": (1.5, 0.5)}
 ANNULUS_RADIUS = 2.0  # the medium around the intruder: beads and cells within this many radii of its centre
+# floating-point reassociation and contraction for the kernels (~9 % of the update), not the no-NaN/no-inf
+# assumptions of fastmath=True: the kernels' NaN checks must stay, so a non-finite state clips instead of
+# indexing out of range, and the guards report it
+FAST = {"reassoc", "contract", "nsz", "arcp"}
 
 
 def carman_kozeny(grain_diameter_m: float, porosity: float) -> float:
@@ -117,7 +121,7 @@ def _split(f, n):
         return 0, 0.0
     if f >= n - 1:
         return n - 2 if n > 1 else 0, 1.0 if n > 1 else 0.0
-    i = int(math.floor(f))
+    i = int(f)  # f > 0 here: truncation is the floor
     return i, f - i
 
 
@@ -184,7 +188,7 @@ def _interp(grid, fx, fy):
     return _interp_at(grid, i, tx, j, ty)
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=FAST)
 def cholesky_banded(band, n, bw):
     """In-place LLᵀ of an SPD band matrix stored by columns as band[c, i] = A[c + i, c] for 0 ≤ i ≤ bw (the
     diagonal in column 0; LAPACK's lower band storage, transposed so that each column of the matrix is a
@@ -208,7 +212,7 @@ def cholesky_banded(band, n, bw):
     return True
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=FAST)
 def solve_banded(band, n, bw, x):
     """Solve LLᵀ x = rhs in place (``x``: shape (n,), the rhs on entry), L from :func:`cholesky_banded`."""
     for c in range(n):
@@ -261,7 +265,7 @@ def _views(work, nx, ny):
             band)
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def field_update(state, bead_rows, bead_area, intruder_row, ipx, ipy, ipt_area, radius, y_offset, v_offset,
                  intruder_mass, p, params, force, diag, work, split_index, split_weight):
     """One gas step: deposits, implicit pressure solve, forces on every body.
