@@ -174,3 +174,37 @@ def test_an_intruder_that_starts_at_a_boundary_and_stays_there_has_not_arrived()
     assert heavy.stop_reason is None and light.stop_reason is None
     assert direction(heavy.estimate(), heavy.stop_reason) == "still"
     assert direction(light.estimate(), light.stop_reason) == "still"
+
+
+def test_a_period_doubled_bed_s_flight_is_not_the_intruder_s_motion():
+    # the vacuum scenes' bed lands at one strobe and flies 27 mm up at the next; a light intruder floats at its top,
+    # fixed in it: above the bed's underside it has not moved, so it has not risen to the surface (in the
+    # container frame the flight alone would be a 27 mm rise, more than its radius)
+    settings = Tracker(reference="bed_base", margin_m=0.005, exit_cycles=3, min_samples=6)
+    tracker = IntruderTracker(settings, intruder_radius_m=0.01)
+    container = IntruderTracker(Tracker(margin_m=0.005, exit_cycles=3, min_samples=6), intruder_radius_m=0.01)
+    for k in range(20):
+        base = 0.027 if k % 2 else 0.0
+        tracker.add(k, 0.1 * k, 0.05, base + 0.088, base + 0.1, base)
+        container.add(k, 0.1 * k, 0.05, base + 0.088, base + 0.1, base)
+    assert tracker.stop_reason is None
+    assert tracker.displacement_m() == pytest.approx(0.0, abs=1e-15)
+    assert tracker.transit_velocity() == pytest.approx(0.0, abs=1e-12)
+    assert direction(tracker.estimate(), tracker.stop_reason, displacement_m=tracker.displacement_m(),
+                     still_below_m=0.0025) == "still"
+    assert container.transit_velocity() == pytest.approx(0.027 / 1.9)  # the floor reference sees the flight
+
+
+def test_a_run_s_first_to_last_figures_are_in_the_fit_s_reference():
+    # the smoke bed period-doubles too (its underside 0 and 29 mm at alternate strobes): with bed_base its
+    # first-to-last velocity is the intruder's above the underside, not the bed's flight
+    from sandbox.core.experiment import Experiment
+    from sandbox.core.scene import load_scene
+
+    experiment = Experiment(load_scene("smoke", {"tracker.reference": "bed_base"}))
+    summary = experiment.run()
+    trajectory = experiment.trajectory()
+    height = trajectory.intruder_y_m - trajectory.base_y_m
+    span = trajectory.time_s[-1] - trajectory.time_s[0]
+    assert abs(trajectory.base_y_m[-1] - trajectory.base_y_m[0]) > 0.01  # the test can tell the frames apart
+    assert summary["transit_velocity_mm_s"] == pytest.approx(1e3 * (height[-1] - height[0]) / span, rel=1e-9)

@@ -142,9 +142,8 @@ class Experiment:
         return self._prediction[1]
 
     def _displacement_m(self) -> float | None:
-        """First to last strobe height (m): how far the intruder went over the run (None before two samples)."""
-        y = self.tracker.y
-        return y[-1] - y[0] if len(y) >= 2 else None
+        """First to last strobe height (m, the fit's reference): how far the intruder went (None before two samples)."""
+        return self.tracker.displacement_m() if len(self.tracker.times) >= 2 else None
 
     def trajectory_sha256(self) -> str:
         rows = np.asarray([row[1:6] for row in self.tracker.rows()], dtype=np.float64)

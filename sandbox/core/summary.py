@@ -110,8 +110,9 @@ class RunSummary:
         "nothing can move: Γ ≤ 1, or a displacement over the run (the fit's, or first to last strobe when there is "
         "no fit or it reached the surface or floor) below the mean bead radius")
     transit_velocity_mm_s: float | None = _doc(
-        "(last − first strobe height) / time between them: the whole run's mean, a rough figure for runs too short "
-        "for a fit (a heavy intruder at Γ = 10 crosses the bed in half a second)")
+        "(last − first strobe height) / time between them, heights as the fit takes them (`tracker.reference`): the "
+        "whole run's mean, a rough figure for runs too short for a fit (a heavy intruder at Γ = 10 crosses the bed in "
+        "half a second)")
     velocity_bottom_mm_s: float | None = _doc(
         "the transit's local velocity in the bottom third of the heights it covered (least squares over its "
         "samples there; `null` with fewer than 3): with `velocity_middle_mm_s` and `velocity_top_mm_s`, its depth "
