@@ -232,14 +232,12 @@ def solve_banded(band, n, bw, x):
 def workspace_size(nx: int, ny: int) -> int:
     """Float64 entries of :func:`field_update`'s scratch for an nx × ny grid (:func:`_views`)."""
     n = nx * ny
-    return 6 * n + 6 * ny * (nx + 1) + 6 * (ny + 1) * nx
+    return 6 * n + 6 * ny * (nx + 1) + 6 * (ny + 1) * nx + n * (nx + 1)
 
 
 @njit(cache=True, inline="always")
 def _views(work, nx, ny):
-    """The scratch grids of one update, carved from one preallocated array (no allocation per step). Not the band:
-    it grows with the grid's width squared (2.3 MB at 5000 discs), so it is allocated per update (~1 µs at the
-    shipped grid) and a world holds memory linear in its discs."""
+    """The scratch grids of one update, carved from one preallocated array (no allocation per step)."""
     n, xf, yf = ny * nx, ny * (nx + 1), (ny + 1) * nx
     phi_b = work[0:n].reshape((ny, nx))
     cover = work[n:2 * n].reshape((ny, nx))
@@ -261,7 +259,10 @@ def _views(work, nx, ny):
     cy = work[o + 3 * yf:o + 4 * yf].reshape((ny + 1, nx))
     gy = work[o + 4 * yf:o + 5 * yf].reshape((ny + 1, nx))
     fy_area = work[o + 5 * yf:o + 6 * yf].reshape((ny + 1, nx))
-    return phi_b, cover, k, store, absolute, rhs, axb, avx, ubx, cx, gx, fx_area, ayb, avy, uby, cy, gy, fy_area
+    o += 6 * yf
+    band = work[o:o + n * (nx + 1)].reshape((n, nx + 1))
+    return (phi_b, cover, k, store, absolute, rhs, axb, avx, ubx, cx, gx, fx_area, ayb, avy, uby, cy, gy, fy_area,
+            band)
 
 
 @njit(cache=True, fastmath=FAST)
@@ -282,15 +283,15 @@ def field_update(state, bead_rows, bead_area, intruder_row, ipx, ipy, ipt_area, 
     height = ny * h
     cell_area = h * h
     amin = REGULARISING_AREA * phi0 * cell_area
-    phi_b, cover, k, store, absolute, rhs, axb, avx, ubx, cx, gx, fx_area, ayb, avy, uby, cy, gy, fy_area = _views(
-        work, nx, ny)
-    band = np.zeros((n, nx + 1))
+    (phi_b, cover, k, store, absolute, rhs, axb, avx, ubx, cx, gx, fx_area, ayb, avy, uby, cy, gy, fy_area,
+     band) = _views(work, nx, ny)
     phi_b[:] = 0.0
     cover[:] = 0.0
     axb[:] = 0.0
     avx[:] = 0.0
     ayb[:] = 0.0
     avy[:] = 0.0
+    band[:] = 0.0
 
     # ---- one pass over the beads: the medium around the intruder (beads within ANNULUS_RADIUS·R of its
     # centre) and the deposits at the beads' centres. Each grid is staggered (cells, x faces, y faces), so a
