@@ -137,7 +137,7 @@ def int32_at(address, offset):
     return carray(_as_int32s(address + np.uint64(offset)), (1,))[0]
 
 
-def space_arbiters(space: pymunk.Space) -> int | None:
+def space_arbiters(space: pymunk.Space) -> np.uint64 | None:
     """The address of the space's cpArray of the last step's arbiters, or ``None`` when upstream's cpSpace layout does
     not hold for this pymunk: the iterations, gravity, damping, collision slop and bias stored before it must be at
     their offsets. (What is read through it is checked against pymunk.batch by its user: the walls.)"""
@@ -148,5 +148,5 @@ def space_arbiters(space: pymunk.Space) -> int | None:
               doubles[_SPACE_DAMPING // 8], doubles[_SPACE_SLOP // 8], doubles[_SPACE_BIAS // 8])
     if stored != (space.iterations, *space.gravity, space.damping, space.collision_slop, space.collision_bias):
         return None
-    arbiters = int(head[_SPACE_ARBITERS:].view(np.uint64)[0])
-    return arbiters or None
+    arbiters = head[_SPACE_ARBITERS:].view(np.uint64)[0]  # uint64, as the compiled reads take addresses
+    return arbiters if arbiters else None

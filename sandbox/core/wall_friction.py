@@ -368,7 +368,7 @@ class WallFriction(ForceModel):
         swept_contact_loads(self.arbiters, self._arbiter_layout, self.address_keys, self.address_rows, self.bits, dt,
                             load, vertical)
 
-    def _sweep_checked(self, space: pymunk.Space, arbiters: int) -> bool:
+    def _sweep_checked(self, space: pymunk.Space, arbiters: np.uint64) -> bool:
         """Whether reading the space's arbiters in memory gives pymunk.batch's loads to the bit, on this space's
         contacts now, both the magnitude and the vertical form (there must be some: a bed at rest has them)."""
         swept, batch = np.zeros_like(self.load), np.zeros_like(self.load)
