@@ -63,7 +63,6 @@ def test_it_is_refused_where_it_cannot_be_vouched_for():
 
 
 def test_the_contacts_read_in_memory_give_pymunk_batchs_wall_loads_to_the_bit():
-
     experiment = Experiment(load_scene("smoke", {**smoke_with_force_models(), "duration_s": 1.0}))
     world = experiment.world
     walls = world.wall_friction
