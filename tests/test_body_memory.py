@@ -85,3 +85,18 @@ def test_checking_the_layout_adds_no_body_to_the_space():
     world = Experiment(load_scene("smoke", {"solver.frame": "lab", "gas.model": "darcy", "duration_s": 0.1})).world
     assert world.pipeline.addresses is not None
     assert len(_batch_state(world.space)) == world.batch_rows
+
+
+def test_a_space_layout_that_does_not_hold_falls_back_to_pymunk_batch(monkeypatch):
+    """Where the cpSpace fields before the arbiters are not where upstream puts them, the walls read the contacts
+    through pymunk.batch, not through a pointer they cannot vouch for."""
+    import sandbox.core.body_memory as body_memory
+
+    scene = load_scene("smoke", {**smoke_with_force_models(), "duration_s": 0.2})
+    assert Experiment(scene).world.wall_friction.arbiters is not None
+    monkeypatch.setattr(body_memory, "_SPACE_SLOP", body_memory._SPACE_BIAS + 8)
+    world = Experiment(scene).world
+    assert world.wall_friction.arbiters is None and world.pipeline.addresses is not None
+    monkeypatch.undo()
+    monkeypatch.setattr(body_memory, "_SPACE_CONSTRAINTS", body_memory._SPACE_CONSTRAINTS - 8)
+    assert Experiment(scene).world.wall_friction.arbiters is None

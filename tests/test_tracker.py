@@ -208,3 +208,19 @@ def test_a_run_s_first_to_last_figures_are_in_the_fit_s_reference():
     span = trajectory.time_s[-1] - trajectory.time_s[0]
     assert abs(trajectory.base_y_m[-1] - trajectory.base_y_m[0]) > 0.01  # the test can tell the frames apart
     assert summary["transit_velocity_mm_s"] == pytest.approx(1e3 * (height[-1] - height[0]) / span, rel=1e-9)
+
+
+def test_the_binned_disc_areas_are_the_full_evaluation_to_the_bit():
+    import numpy as np
+
+    from sandbox.core.probes import _area_below, _binned_area
+
+    rng = np.random.default_rng(7)
+    for case in range(300):
+        discs = int(rng.integers(1, 40))
+        radius = rng.uniform(0.5e-3, 3e-3, discs) * (10.0 if case % 7 == 0 else 1.0)  # some discs span many slabs
+        centre = rng.uniform(-0.01, 0.05, discs)
+        bin_m = rng.uniform(0.2e-3, 2e-3)
+        edges = np.arange(rng.uniform(-0.005, 0.01), rng.uniform(0.0, 0.06) + bin_m * (case % 3), bin_m)
+        full = np.diff(_area_below(edges, centre, radius), axis=1).sum(axis=0)
+        assert np.array_equal(_binned_area(edges, centre, radius), full), case

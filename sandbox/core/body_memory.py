@@ -104,7 +104,8 @@ def direct_access(space: pymunk.Space, ids: np.ndarray) -> np.ndarray | None:
 # pymunk's cffi, so its ``arbiters`` (a cpArray of the arbiters of the last step) is at upstream's offset in
 # Munk2D's chipmunk_structs.h, checked through the settings stored before it (space_arbiters); cpArray's,
 # cpArbiter's and cpContact's fields are at the offsets pymunk's own cffi declarations give (``ffi.offsetof``)
-_SPACE_ITERATIONS, _SPACE_GRAVITY, _SPACE_DAMPING, _SPACE_SLOP, _SPACE_BIAS, _SPACE_ARBITERS = 0, 8, 24, 48, 56, 160
+_SPACE_ITERATIONS, _SPACE_GRAVITY, _SPACE_DAMPING, _SPACE_SLOP, _SPACE_BIAS = 0, 8, 24, 48, 56
+_SPACE_CONSTRAINTS, _SPACE_ARBITERS = 152, 160  # cpArray *constraints, then cpArray *arbiters
 
 
 def arbiter_layout() -> np.ndarray:
@@ -137,16 +138,30 @@ def int32_at(address, offset):
     return carray(_as_int32s(address + np.uint64(offset)), (1,))[0]
 
 
+def _array_counts(address: int) -> tuple[int, int]:
+    """(num, max) of the cpArray at ``address``."""
+    array = ffi.cast("cpArray *", address)
+    return int(array.num), int(array.max)
+
+
 def space_arbiters(space: pymunk.Space) -> np.uint64 | None:
     """The address of the space's cpArray of the last step's arbiters, or ``None`` when upstream's cpSpace layout does
     not hold for this pymunk: the iterations, gravity, damping, collision slop and bias stored before it must be at
-    their offsets. (What is read through it is checked against pymunk.batch by its user: the walls.)"""
+    their offsets, and the cpArray of constraints just before it must hold the space's constraints. (What is read
+    through it is checked against pymunk.batch by its user: the walls.)"""
     address = int(ffi.cast("uintptr_t", space._space))
     head = np.frombuffer(ffi.buffer(ffi.cast("char *", address), _SPACE_ARBITERS + 8), dtype=np.uint8)
-    doubles = head[:_SPACE_ARBITERS].view(np.float64)
+    doubles = head[:_SPACE_CONSTRAINTS].view(np.float64)
     stored = (int(head[:4].view(np.int32)[0]), doubles[_SPACE_GRAVITY // 8], doubles[_SPACE_GRAVITY // 8 + 1],
               doubles[_SPACE_DAMPING // 8], doubles[_SPACE_SLOP // 8], doubles[_SPACE_BIAS // 8])
     if stored != (space.iterations, *space.gravity, space.damping, space.collision_slop, space.collision_bias):
         return None
-    arbiters = head[_SPACE_ARBITERS:].view(np.uint64)[0]  # uint64, as the compiled reads take addresses
-    return arbiters if arbiters else None
+    words = head.view(np.uint64)  # uint64, as the compiled reads take addresses
+    constraints, arbiters = words[_SPACE_CONSTRAINTS // 8], words[_SPACE_ARBITERS // 8]
+    if not constraints or not arbiters:
+        return None
+    count, size = _array_counts(int(constraints))
+    if count != len(space.constraints) or not count <= size:
+        return None
+    count, size = _array_counts(int(arbiters))
+    return arbiters if 0 <= count <= size else None

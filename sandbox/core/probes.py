@@ -43,6 +43,8 @@ def _binned_area(edges: np.ndarray, centre: np.ndarray, radius: np.ndarray) -> n
     slabs = edges.size - 1
     if slabs <= 0 or centre.size == 0:
         return np.zeros(max(slabs, 0))
+    if slabs == 1:  # numpy sums a single column pairwise, not in order: the full form is the cheap one here
+        return np.diff(_area_below(edges, centre, radius), axis=1).sum(axis=0)
     bin_m = edges[1] - edges[0]
     first = np.clip(np.floor((centre - radius - edges[0]) / bin_m).astype(np.intp) - 1, 0, slabs - 1)
     span = int(np.ceil(2.0 * radius.max() / bin_m)) + 3  # slabs a disc can touch, with a slab's margin each side
