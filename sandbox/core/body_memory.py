@@ -152,7 +152,7 @@ def space_arbiters(space: pymunk.Space) -> np.uint64 | None:
     address = int(ffi.cast("uintptr_t", space._space))
     head = np.frombuffer(ffi.buffer(ffi.cast("char *", address), _SPACE_ARBITERS + 8), dtype=np.uint8)
     doubles = head[:_SPACE_CONSTRAINTS].view(np.float64)
-    stored = (int(head[:4].view(np.int32)[0]), doubles[_SPACE_GRAVITY // 8], doubles[_SPACE_GRAVITY // 8 + 1],
+    stored = (int(head[_SPACE_ITERATIONS:_SPACE_ITERATIONS + 4].view(np.int32)[0]), doubles[_SPACE_GRAVITY // 8], doubles[_SPACE_GRAVITY // 8 + 1],
               doubles[_SPACE_DAMPING // 8], doubles[_SPACE_SLOP // 8], doubles[_SPACE_BIAS // 8])
     if stored != (space.iterations, *space.gravity, space.damping, space.collision_slop, space.collision_bias):
         return None

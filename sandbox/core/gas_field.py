@@ -138,15 +138,6 @@ def _deposit_at(grid, i, tx, j, ty, value):
 
 
 @njit(cache=True, inline="always")
-def _deposit(grid, fx, fy, value):
-    """Cloud-in-cell: add value to the four nodes around (fx, fy) (node units, clipped)."""
-    ny, nx = grid.shape
-    i, tx = _split(fx, nx)
-    j, ty = _split(fy, ny)
-    _deposit_at(grid, i, tx, j, ty, value)
-
-
-@njit(cache=True, inline="always")
 def _deposit2_at(grid_a, grid_b, i, tx, j, ty, value_a, value_b):
     """:func:`_deposit_at` of two values at the same point into two grids of the same shape."""
     ny, nx = grid_a.shape
@@ -164,14 +155,6 @@ def _deposit2_at(grid_a, grid_b, i, tx, j, ty, value_a, value_b):
 
 
 @njit(cache=True, inline="always")
-def _deposit2(grid_a, grid_b, fx, fy, value_a, value_b):
-    ny, nx = grid_a.shape
-    i, tx = _split(fx, nx)
-    j, ty = _split(fy, ny)
-    _deposit2_at(grid_a, grid_b, i, tx, j, ty, value_a, value_b)
-
-
-@njit(cache=True, inline="always")
 def _interp_at(grid, i, tx, j, ty):
     ny, nx = grid.shape
     i1 = min(i + 1, nx - 1)
@@ -181,11 +164,18 @@ def _interp_at(grid, i, tx, j, ty):
 
 
 @njit(cache=True, inline="always")
-def _interp(grid, fx, fy):
-    ny, nx = grid.shape
-    i, tx = _split(fx, nx)
-    j, ty = _split(fy, ny)
-    return _interp_at(grid, i, tx, j, ty)
+def _store_splits(split_index, split_weight, row, x, y, h, nx, ny):
+    """The four cloud-in-cell splits of the point (x, y) on the staggered grids, into ``row`` of the scratch:
+    ``split_index[row]`` = (i0, i1, j0, j1), ``split_weight[row]`` = (tx0, tx1, ty0, ty1, y). Index 0: cell centres
+    (and y faces along x, x faces along y), 1: x faces along x, y faces along y. Found once per point, they serve
+    its deposits and its read-back alike."""
+    i0, tx0 = _split(x / h - 0.5, nx)
+    i1, tx1 = _split(x / h, nx + 1)
+    j0, ty0 = _split(y / h - 0.5, ny)
+    j1, ty1 = _split(y / h, ny + 1)
+    split_index[row, 0], split_index[row, 1], split_index[row, 2], split_index[row, 3] = i0, i1, j0, j1
+    split_weight[row, 0], split_weight[row, 1], split_weight[row, 2], split_weight[row, 3] = tx0, tx1, ty0, ty1
+    split_weight[row, 4] = y
 
 
 @njit(cache=True, fastmath=FAST)
@@ -271,8 +261,9 @@ def field_update(state, bead_rows, bead_area, intruder_row, ipx, ipy, ipt_area, 
     """One gas step: deposits, implicit pressure solve, forces on every body.
 
     ``force`` (rows, 2) is filled, ``p`` (ny, nx) advanced, ``diag`` gets :data:`DIAGNOSTICS`. ``work``
-    (:func:`workspace_size`), ``split_index`` (beads, 4, int64) and ``split_weight`` (beads, 5) are scratch: each
-    bead's cloud-in-cell nodes and weights are found once and serve its deposits and its force read-back.
+    (:func:`workspace_size`), ``split_index`` (beads + intruder points, 4, int64) and ``split_weight`` (the same, 5)
+    are scratch: each bead's and each intruder point's cloud-in-cell splits (:func:`_store_splits`), found once and
+    used for its deposits and its read-back.
     """
     ny, nx = p.shape
     n = nx * ny
@@ -318,12 +309,9 @@ def field_update(state, bead_rows, bead_area, intruder_row, ipx, ipy, ipt_area, 
         if y > height:
             continue
         grid_area += a
-        i0, tx0 = _split(x / h - 0.5, nx)  # cell centres and y faces
-        i1, tx1 = _split(x / h, nx + 1)  # x faces
-        j0, ty0 = _split(y / h - 0.5, ny)  # cell centres and x faces
-        j1, ty1 = _split(y / h, ny + 1)  # y faces
-        split_index[b, 0], split_index[b, 1], split_index[b, 2], split_index[b, 3] = i0, i1, j0, j1
-        split_weight[b, 0], split_weight[b, 1], split_weight[b, 2], split_weight[b, 3] = tx0, tx1, ty0, ty1
+        _store_splits(split_index, split_weight, b, x, y, h, nx, ny)
+        i0, i1, j0, j1 = split_index[b, 0], split_index[b, 1], split_index[b, 2], split_index[b, 3]
+        tx0, tx1, ty0, ty1 = split_weight[b, 0], split_weight[b, 1], split_weight[b, 2], split_weight[b, 3]
         _deposit_at(phi_b, i0, tx0, j0, ty0, a / cell_area)
         _deposit2_at(axb, avx, i1, tx1, j0, ty0, a, a * state[r, 2])
         _deposit2_at(ayb, avy, i0, tx0, j1, ty1, a, a * (state[r, 3] - v_offset))
@@ -333,10 +321,13 @@ def field_update(state, bead_rows, bead_area, intruder_row, ipx, ipy, ipt_area, 
         ux, uy = vxi, vyi
     # the ghost fills the intruder's area with the medium around it (so the grid sees no intruder) and
     # moves with it: its solid fraction is the beads' share of the free area of the cells within 2R
+    ghost = bead_rows.size  # the intruder's points' rows of the split scratch, after the beads'
     for q in range(ipx.size):
         y = yi + ipy[q]
+        _store_splits(split_index, split_weight, ghost + q, xi + ipx[q], y, h, nx, ny)
         if y <= height:
-            _deposit(cover, (xi + ipx[q]) / h - 0.5, y / h - 0.5, ipt_area / cell_area)
+            _deposit_at(cover, split_index[ghost + q, 0], split_weight[ghost + q, 0], split_index[ghost + q, 2],
+                        split_weight[ghost + q, 2], ipt_area / cell_area)
     bead_part = free_part = 0.0
     for j in range(ny):
         for i in range(nx):
@@ -347,14 +338,14 @@ def field_update(state, bead_rows, bead_area, intruder_row, ipx, ipy, ipt_area, 
                 free_part += max(1.0 - cover[j, i], 0.0)
     phi_ghost = min(bead_part / free_part, 1.5 * phi0) if free_part > 0.0 else 0.0
     ghost_area = phi_ghost * ipt_area
-    for q in range(ipx.size):
-        x = xi + ipx[q]
-        y = yi + ipy[q]
-        if y > height:
+    for q in range(ghost, ghost + ipx.size):
+        if split_weight[q, 4] > height:
             continue
-        _deposit(phi_b, x / h - 0.5, y / h - 0.5, ghost_area / cell_area)
-        _deposit2(axb, avx, x / h, y / h - 0.5, ghost_area, ghost_area * ux)
-        _deposit2(ayb, avy, x / h - 0.5, y / h, ghost_area, ghost_area * uy)
+        i0, i1, j0, j1 = split_index[q, 0], split_index[q, 1], split_index[q, 2], split_index[q, 3]
+        tx0, tx1, ty0, ty1 = split_weight[q, 0], split_weight[q, 1], split_weight[q, 2], split_weight[q, 3]
+        _deposit_at(phi_b, i0, tx0, j0, ty0, ghost_area / cell_area)
+        _deposit2_at(axb, avx, i1, tx1, j0, ty0, ghost_area, ghost_area * ux)
+        _deposit2_at(ayb, avy, i0, tx0, j1, ty1, ghost_area, ghost_area * uy)
 
     # ---- porosity, permeability and storage per cell
     for j in range(ny):
@@ -430,17 +421,17 @@ def field_update(state, bead_rows, bead_area, intruder_row, ipx, ipy, ipt_area, 
     # ---- the intruder: equation (2) with the far-field gradient and the medium where it is
     ghost_x = ghost_y = grad_x = grad_y = k_sum = 0.0
     inside = 0
-    for q in range(ipx.size):
-        x = xi + ipx[q]
-        y = yi + ipy[q]
-        if y > height:
+    for q in range(ghost, ghost + ipx.size):
+        if split_weight[q, 4] > height:
             continue
         inside += 1
-        ghost_x += ghost_area * _interp(fx_area, x / h, y / h - 0.5)
-        ghost_y += ghost_area * _interp(fy_area, x / h - 0.5, y / h)
-        grad_x += _interp(gx, x / h, y / h - 0.5)
-        grad_y += _interp(gy, x / h - 0.5, y / h)
-        k_sum += _interp(k, x / h - 0.5, y / h - 0.5)
+        i0, i1, j0, j1 = split_index[q, 0], split_index[q, 1], split_index[q, 2], split_index[q, 3]
+        tx0, tx1, ty0, ty1 = split_weight[q, 0], split_weight[q, 1], split_weight[q, 2], split_weight[q, 3]
+        ghost_x += ghost_area * _interp_at(fx_area, i1, tx1, j0, ty0)
+        ghost_y += ghost_area * _interp_at(fy_area, i0, tx0, j1, ty1)
+        grad_x += _interp_at(gx, i1, tx1, j0, ty0)
+        grad_y += _interp_at(gy, i0, tx0, j1, ty1)
+        k_sum += _interp_at(k, i0, tx0, j0, ty0)
     volume = math.pi * radius * radius * depth
     fix = fiy = drag_x = drag_y = 0.0
     k_medium = np.inf
@@ -563,8 +554,8 @@ class GasField(ForceModel):
         self.ipt_area = math.pi * intruder_radius_m**2 / INTRUDER_POINTS
         self.force = np.zeros((batch_rows, 2))
         self._work = np.zeros(workspace_size(self.nx, self.ny))
-        self._split_index = np.zeros((self.bead_rows.size, 4), dtype=np.int64)
-        self._split_weight = np.zeros((self.bead_rows.size, 5))
+        self._split_index = np.zeros((self.bead_rows.size + INTRUDER_POINTS, 4), dtype=np.int64)
+        self._split_weight = np.zeros((self.bead_rows.size + INTRUDER_POINTS, 5))
         self._force_buffer = pymunk.batch.Buffer()
         self._force_buffer.set_float_buf(self.force.reshape(-1))
         self.diagnostics = np.zeros(len(DIAGNOSTICS))

@@ -165,7 +165,6 @@ class IntruderTracker:
         self.surface: list[float] = []
         self.dense_surface: list[float] = []
         self.base: list[float] = []
-        self.heights: list[float] = []  # each sample's intruder height as the fit takes it (tracker.reference)
         self.inside: list[bool] = []  # each sample: inside the bed (margin_m from floor and surface)
         self._at_surface = 0
         self._at_floor = 0
@@ -210,7 +209,6 @@ class IntruderTracker:
         self.surface.append(surface_m)
         self.dense_surface.append(dense)
         self.base.append(base_m)
-        self.heights.append(y_m - base_m if self.settings.reference == "bed_base" else y_m)
         self.inside.append(inside)
         self._at_surface = self._at_surface + 1 if top_gap < 0 else 0
         self._at_floor = self._at_floor + 1 if bottom_gap < 0 else 0
@@ -248,7 +246,10 @@ class IntruderTracker:
     def window_samples(self) -> tuple[np.ndarray, np.ndarray]:
         """(times, heights) of the transit's in-bed samples; heights above the floor or the bed's underside."""
         mask = np.asarray(self.in_window, dtype=bool)
-        return np.asarray(self.times)[mask], np.asarray(self.heights)[mask]
+        height = np.asarray(self.y)
+        if self.settings.reference == "bed_base":
+            height = height - np.asarray(self.base)
+        return np.asarray(self.times)[mask], height[mask]
 
     def estimate(self) -> VelocityEstimate | None:
         """The velocity from the transit's in-bed samples, or None with fewer than ``min_samples`` of them."""
@@ -261,13 +262,17 @@ class IntruderTracker:
         """The transit's depth profile (:func:`velocity_profile` of its in-bed samples)."""
         return velocity_profile(*self.window_samples())
 
+    def _height(self, sample: int) -> float:
+        """The intruder's height at a sample as the fit takes it: above the floor, or above the bed's underside."""
+        return self.y[sample] - (self.base[sample] if self.settings.reference == "bed_base" else 0.0)
+
     def displacement_m(self) -> float:
-        """Last minus first strobe height (m; 0 before two samples), heights as the fit takes them (:attr:`heights`).
+        """Last minus first strobe height (m; 0 before two samples), heights as the fit takes them (:meth:`_height`).
 
         With ``reference = "bed_base"`` a bed that period-doubles, on the floor at one strobe and flying at the
         next, does not show its flight (~27 mm in the vacuum scenes) as the intruder's rise or sinking.
         """
-        return self.heights[-1] - self.heights[0] if self.heights else 0.0
+        return self._height(-1) - self._height(0) if self.y else 0.0
 
     def transit_velocity(self) -> float | None:
         """(last − first strobe height)/(time between them) in m/s: the whole run's mean, in or out of the bed
